@@ -1,0 +1,100 @@
+"""The hand-eye calibration file that ``deftrack-calibrate solve`` writes and ``deftrack-guide`` reads.
+
+YAML with ``setup`` (``eye_to_hand`` or ``eye_in_hand``) and the transform as a 4x4 row-major nested
+list in metres: ``T_base_camera`` (eye-to-hand: the camera's pose in the robot base frame) or
+``T_flange_camera`` (eye-in-hand: the camera's pose in the flange frame). Every other key is metadata.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+
+from deftrack.errors import CalibrationError
+from deftrack.transforms import check_transform
+
+SETUPS = ("eye_to_hand", "eye_in_hand")
+TRANSFORM_KEY = {"eye_to_hand": "T_base_camera", "eye_in_hand": "T_flange_camera"}
+
+
+@dataclass
+class HandEyeCalibration:
+    """setup: ``eye_to_hand`` (``T`` is T_base_camera) or ``eye_in_hand`` (``T`` is T_flange_camera)."""
+
+    setup: Literal["eye_to_hand", "eye_in_hand"]
+    T: np.ndarray
+    metadata: dict = field(default_factory=dict)
+    path: str = ""
+    sha256: str = ""
+
+    @property
+    def key(self) -> str:
+        return TRANSFORM_KEY[self.setup]
+
+    def T_base_camera(self, T_base_flange: np.ndarray | None = None) -> np.ndarray:
+        """(4, 4) camera pose in the base frame. Eye-in-hand needs the flange pose at capture time."""
+        if self.setup == "eye_to_hand":
+            return self.T
+        if T_base_flange is None:
+            raise CalibrationError(
+                f"{self.path or 'calibration'}: eye_in_hand needs the robot's flange pose at capture time"
+            )
+        return np.asarray(T_base_flange, dtype=float) @ self.T
+
+
+def load_calibration(path: str | Path) -> HandEyeCalibration:
+    """Read and validate a calibration file; every problem is one :class:`CalibrationError` line."""
+    p = Path(path)
+    if not p.is_file():
+        raise CalibrationError(f"{p}: calibration file not found")
+    raw = p.read_bytes()
+    try:
+        data = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise CalibrationError(f"{p}: not valid YAML") from None
+    if not isinstance(data, dict):
+        raise CalibrationError(f"{p}: expected a mapping with 'setup' and a transform")
+    setup = data.get("setup")
+    if setup not in SETUPS:
+        raise CalibrationError(f"{p}: setup: expected 'eye_to_hand' or 'eye_in_hand', got {setup!r}")
+    key = TRANSFORM_KEY[setup]
+    if key not in data:
+        raise CalibrationError(f"{p}: {key}: missing (required for setup {setup})")
+    try:
+        T = check_transform(data[key], key)
+    except ValueError as exc:
+        raise CalibrationError(f"{p}: {exc}") from None
+    meta = {k: v for k, v in data.items() if k not in ("setup", key)}
+    return HandEyeCalibration(setup, T, meta, str(p), hashlib.sha256(raw).hexdigest())
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file and rename, so a crash never leaves half a file."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_calibration(path: str | Path, calib: HandEyeCalibration) -> None:
+    """Write a calibration file atomically (transform rows as lists, metadata after)."""
+    T = check_transform(calib.T, calib.key)
+    doc = {"setup": calib.setup, calib.key: [[float(v) for v in row] for row in T]}
+    doc.update(calib.metadata)
+    write_atomic(path, yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))

@@ -1,0 +1,72 @@
+"""The deftrack config file: one YAML mapping of sections, each a validated dataclass.
+
+``load_config(path)`` reads a file (``None``: the defaults); unknown sections or keys and bad values
+are :class:`~deftrack.errors.ConfigError` naming ``file: section.key``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from deftrack.configio import section_from_mapping, section_to_dict
+from deftrack.errors import ConfigError
+from deftrack.sources.config import CameraConfig, SourceConfig
+from deftrack.tracker.config import DetectionConfig, TrackerConfig
+from robot.config import RobotConfig, SafetyConfig, TrajectoryConfig
+
+
+@dataclass
+class GuideConfig:
+    calibration: str = ""
+    runs_dir: str = "runs"
+    live_average_frames: int = 5
+
+    def __post_init__(self) -> None:
+        if self.live_average_frames < 1:
+            raise ValueError(f"live_average_frames must be >= 1, got {self.live_average_frames}")
+
+
+@dataclass
+class Config:
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    source: SourceConfig = field(default_factory=SourceConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    guide: GuideConfig = field(default_factory=GuideConfig)
+
+    def to_dict(self) -> dict:
+        return section_to_dict(self)
+
+
+def config_from_mapping(data: dict | None, origin: str = "config") -> Config:
+    """Build a :class:`Config` from parsed YAML; errors are prefixed with ``origin``."""
+    try:
+        return section_from_mapping(Config, data or {}, "config")
+    except ConfigError as exc:
+        msg = str(exc)
+        msg = msg[len("config.") :] if msg.startswith("config.") else msg
+        raise ConfigError(f"{origin}: {msg}") from None
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read a config file, or return the defaults when ``path`` is None."""
+    if path is None:
+        return Config()
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: config file not found")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        raise ConfigError(f"{p}: not valid YAML{where}") from None
+    if data is not None and not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a mapping of sections at the top level")
+    return config_from_mapping(data, str(p))

@@ -1,0 +1,89 @@
+"""Config of the robot (``robot``), the trajectory (``trajectory``) and the safety limits (``safety``).
+
+UR pose vectors ``[x, y, z, rx, ry, rz]`` in this file are metres and radians, as the controller uses them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+UR_MODELS = ("ur3e", "ur5e", "ur10e", "ur16e")
+
+
+@dataclass
+class RobotConfig:
+    backend: Literal["sim", "ur"] = "sim"
+    model: Literal["ur3e", "ur5e", "ur10e", "ur16e"] = "ur5e"
+    host: str = "127.0.0.1"
+    connect_timeout_s: float = 5.0
+    #: TCP in the flange frame, UR pose vector (m, rad): the tool's tip.
+    tcp_offset: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.15, 0.0, 0.0, 0.0)
+    #: Joint positions (rad) the simulated robot starts at.
+    sim_start_joints: tuple[float, float, float, float, float, float] = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
+    sim_rate_hz: float = 500.0
+    final_pose_tolerance_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        if self.connect_timeout_s <= 0:
+            raise ValueError(f"connect_timeout_s must be > 0, got {self.connect_timeout_s}")
+        if self.sim_rate_hz < 10:
+            raise ValueError(f"sim_rate_hz must be >= 10, got {self.sim_rate_hz}")
+        if self.final_pose_tolerance_m <= 0:
+            raise ValueError(f"final_pose_tolerance_m must be > 0, got {self.final_pose_tolerance_m}")
+
+
+@dataclass
+class TrajectoryConfig:
+    task: Literal["cut", "mark"] = "cut"
+    spacing_m: float = 0.005
+    approach_height_m: float = 0.05
+    cut_depth_m: float = 0.01
+    max_cut_depth_m: float = 0.03
+    cut_speed_mps: float = 0.02
+    approach_speed_mps: float = 0.1
+    accel_mps2: float = 0.5
+    blend_radius_m: float = 0.001
+    #: Tool x along the path (a blade along the cut), or fixed along the base frame's x or y.
+    tool_x: Literal["path", "base_x", "base_y"] = "path"
+
+    def __post_init__(self) -> None:
+        if not 0.0005 <= self.spacing_m <= 0.05:
+            raise ValueError(f"spacing_m must be in [0.0005, 0.05] m, got {self.spacing_m}")
+        if not 0.0 < self.approach_height_m <= 0.3:
+            raise ValueError(f"approach_height_m must be in (0, 0.3] m, got {self.approach_height_m}")
+        if self.cut_depth_m < 0:
+            raise ValueError(f"cut_depth_m must be >= 0, got {self.cut_depth_m}")
+        if self.max_cut_depth_m < 0:
+            raise ValueError(f"max_cut_depth_m must be >= 0, got {self.max_cut_depth_m}")
+        for name in ("cut_speed_mps", "approach_speed_mps", "accel_mps2"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.blend_radius_m < 0:
+            raise ValueError(f"blend_radius_m must be >= 0, got {self.blend_radius_m}")
+
+
+@dataclass
+class SafetyConfig:
+    """Limits every target is checked against before the first motion (base frame, metres)."""
+
+    workspace_min_m: tuple[float, float, float] = (-0.8, -0.8, -0.05)
+    workspace_max_m: tuple[float, float, float] = (0.8, 0.8, 0.8)
+    table_z_m: float = 0.0
+    max_speed_mps: float = 0.25
+    max_accel_mps2: float = 1.2
+    max_path_length_m: float = 0.5
+    max_start_distance_m: float = 1.0
+    max_joint_step_rad: float = 0.35
+    segment_check_step_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m, strict=True)):
+            raise ValueError("workspace_min_m must be below workspace_max_m on every axis")
+        if not 0 < self.max_speed_mps <= 1.0:
+            raise ValueError(f"max_speed_mps must be in (0, 1] m/s, got {self.max_speed_mps}")
+        if not 0 < self.max_accel_mps2 <= 5.0:
+            raise ValueError(f"max_accel_mps2 must be in (0, 5] m/s^2, got {self.max_accel_mps2}")
+        for name in ("max_path_length_m", "max_start_distance_m", "max_joint_step_rad", "segment_check_step_m"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
