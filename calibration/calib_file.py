@@ -8,8 +8,6 @@ list in metres: ``T_base_camera`` (eye-to-hand: the camera's pose in the robot b
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -17,6 +15,7 @@ from typing import Literal
 import numpy as np
 import yaml
 
+from deftrack.atomic import write_atomic
 from deftrack.errors import CalibrationError
 from deftrack.transforms import check_transform
 
@@ -73,23 +72,6 @@ def load_calibration(path: str | Path) -> HandEyeCalibration:
         raise CalibrationError(f"{p}: {exc}") from None
     meta = {k: v for k, v in data.items() if k not in ("setup", key)}
     return HandEyeCalibration(setup, T, meta, str(p), hashlib.sha256(raw).hexdigest())
-
-
-def write_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and rename, so a crash never leaves half a file."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def save_calibration(path: str | Path, calib: HandEyeCalibration) -> None:

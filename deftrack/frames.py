@@ -42,7 +42,9 @@ class Intrinsics:
         if not (self.fx > 0 and self.fy > 0):
             raise ValueError(f"intrinsics: fx and fy must be positive, got fx={self.fx}, fy={self.fy}")
         if self.model not in DISTORTION_MODELS:
-            raise ValueError(f"intrinsics: unknown distortion model {self.model!r}, expected one of {DISTORTION_MODELS}")
+            raise ValueError(
+                f"intrinsics: unknown distortion model {self.model!r}, expected one of {DISTORTION_MODELS}"
+            )
         if len(self.coeffs) != 5:
             raise ValueError(f"intrinsics: expected 5 distortion coefficients, got {len(self.coeffs)}")
 

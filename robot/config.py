@@ -5,7 +5,7 @@ UR pose vectors ``[x, y, z, rx, ry, rz]`` in this file are metres and radians, a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 UR_MODELS = ("ur3e", "ur5e", "ur10e", "ur16e")

@@ -1,0 +1,62 @@
+"""``deftrack-track``: find the deformation in every frame of a recording or a live camera.
+
+    deftrack-track demo --json | head -3
+    deftrack-track sponge.db3 --mode paper --out runs/sponge
+    deftrack-track realsense:123456789012 --config configs/default.yaml
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from deftrack.cli.common import EXIT_OK, run_cli, setup_logging
+
+PROG = "deftrack-track"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description="Find the deformation in RGB-D frames.")
+    p.add_argument("source", help="a recording (.bag, .db3, .mcap, ROS 2 bag folder), 'realsense[:SERIAL]' or 'demo'")
+    p.add_argument("--config", help="config file (YAML); default: built-in defaults")
+    p.add_argument("--mode", choices=["paper", "surface"], help="tracker mode (overrides tracker.mode)")
+    p.add_argument("--out", help="folder for annotated PNGs, a video, tracks.csv and tracks.jsonl")
+    p.add_argument("--json", action="store_true", help="one JSON object per frame on standard output")
+    p.add_argument("--reader", choices=["auto", "rosbags", "realsense"], default="auto",
+                   help="how to read a .bag/.db3 file (default: by its layout)")
+    p.add_argument("--color-topic", help="colour image topic in a ROS bag")
+    p.add_argument("--depth-topic", help="depth image topic in a ROS bag")
+    p.add_argument("--info-topic", help="colour camera_info topic in a ROS bag")
+    p.add_argument("--max-frames", type=int, help="stop after this many frames (a live camera runs until Ctrl-C)")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output on standard error")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+
+    def body() -> int:
+        from deftrack.config import load_config
+        from deftrack.track import progress_bar, run_track
+
+        config = load_config(args.config)
+        if args.mode:
+            config.tracker.mode = args.mode
+        for name in ("color_topic", "depth_topic", "info_topic"):
+            if getattr(args, name):
+                setattr(config.source, name, getattr(args, name))
+        summary = run_track(
+            args.source, config, out_dir=args.out, json_stream=sys.stdout if args.json else None,
+            reader=args.reader, max_frames=args.max_frames,
+            progress=None if args.json else progress_bar(sys.stderr),
+        )
+        if not args.json:
+            if sys.stderr.isatty():
+                sys.stderr.write("\n")
+            print(summary.to_text())
+            if args.out:
+                print(f"wrote: {args.out}/tracks.csv, tracks.jsonl, tracks.mp4, frames/")
+        return EXIT_OK
+
+    return run_cli(PROG, body)

@@ -1,0 +1,97 @@
+"""What ``deftrack-track --out DIR`` writes: annotated PNGs, a video, ``tracks.csv`` and ``tracks.jsonl``.
+
+Every file is complete at all times: PNGs are written under a temporary name and renamed, CSV and
+JSON lines are flushed line by line, and the video is renamed into place when it is closed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from deftrack.errors import DeftrackError
+from deftrack.output.annotate import annotate
+from deftrack.tracker.result import TrackResult
+
+CSV_COLUMNS = [
+    "frame", "stamp_s", "found", "confidence", "shape", "angle_deg", "max_deformation_mm",
+    "aoi_x", "aoi_y", "aoi_w", "aoi_h", "line_u0", "line_v0", "line_u1", "line_v1",
+    "start_x_m", "start_y_m", "start_z_m", "end_x_m", "end_y_m", "end_z_m", "events",
+]
+
+
+def csv_row(r: TrackResult) -> list:
+    aoi = list(r.aoi_px) if r.aoi_px is not None else ["", "", "", ""]
+    ends_px = [*r.line_px[0], *r.line_px[-1]] if len(r.line_px) else ["", "", "", ""]
+    pts = r.surface_camera_m if r.surface_camera_m is not None and len(r.surface_camera_m) else r.line_camera_m
+    ends_m = [*pts[0], *pts[-1]] if len(pts) else [""] * 6
+    fmt = lambda v, nd: "" if v == "" else round(float(v), nd)  # noqa: E731
+    return [
+        r.frame, round(r.stamp_s, 6), int(r.found), round(r.confidence, 4), r.shape,
+        "" if r.angle_deg is None else round(r.angle_deg, 3), round(r.max_deformation_m * 1000, 3),
+        *aoi, *(fmt(v, 2) for v in ends_px), *(fmt(v, 5) for v in ends_m), ";".join(r.events),
+    ]
+
+
+def write_png_atomic(path: Path, image_rgb: np.ndarray) -> None:
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    if not cv2.imwrite(str(tmp), cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR)):
+        raise DeftrackError(f"{path}: could not write the image")
+    os.replace(tmp, path)
+
+
+class TrackWriter:
+    """Writes one frame's result at a time into ``out_dir`` (created if needed)."""
+
+    def __init__(self, out_dir: str | Path, fps: float = 15.0, pngs: bool = True, video: bool = True):
+        self.out_dir = Path(out_dir)
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            (self.out_dir / "frames").mkdir(exist_ok=True)
+        except OSError as exc:
+            raise DeftrackError(f"{self.out_dir}: cannot create the output folder ({exc.strerror})") from None
+        self.fps, self.pngs, self.video = fps, pngs, video
+        self._csv_fh = open(self.out_dir / "tracks.csv", "w", newline="")  # noqa: SIM115
+        self._csv = csv.writer(self._csv_fh)
+        self._csv.writerow(CSV_COLUMNS)
+        self._jsonl = open(self.out_dir / "tracks.jsonl", "w")  # noqa: SIM115
+        self._video: cv2.VideoWriter | None = None
+        self._video_tmp = self.out_dir / ".tracks.tmp.mp4"
+        self.frames_written = 0
+
+    def write(self, color_rgb: np.ndarray, result: TrackResult) -> None:
+        self._csv.writerow(csv_row(result))
+        self._csv_fh.flush()
+        self._jsonl.write(json.dumps(result.to_json()) + "\n")
+        self._jsonl.flush()
+        if self.pngs or self.video:
+            img = annotate(color_rgb, result)
+            if self.pngs:
+                write_png_atomic(self.out_dir / "frames" / f"frame_{result.frame:06d}.png", img)
+            if self.video:
+                if self._video is None:
+                    h, w = img.shape[:2]
+                    fourcc = cv2.VideoWriter_fourcc(*"mp4v")
+                    self._video = cv2.VideoWriter(str(self._video_tmp), fourcc, self.fps, (w, h))
+                self._video.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        self.frames_written += 1
+
+    def close(self) -> None:
+        self._csv_fh.close()
+        self._jsonl.close()
+        if self._video is not None:
+            self._video.release()
+            self._video = None
+            if self._video_tmp.exists():
+                os.replace(self._video_tmp, self.out_dir / "tracks.mp4")
+
+    def __enter__(self) -> TrackWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
