@@ -1,0 +1,272 @@
+"""From a tracked frame to a checked trajectory, and its execution: the library side of ``deftrack-guide``.
+
+The chain: pick a frame (or average a few live frames) -> track -> the line on the object's surface in
+the camera frame -> base frame with the hand-eye calibration -> cut/mark trajectory -> safety checks ->
+(only with ``execute``) motion on the robot backend. Every run leaves a run record (JSON, written
+atomically) in the runs folder.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from deftrack import __version__
+from deftrack.atomic import write_json_atomic
+from deftrack.config import Config
+from deftrack.errors import DeftrackError, SourceError
+from deftrack.frames import RGBDFrame
+from deftrack.tracker.result import TrackResult
+from deftrack.transforms import apply, invert, matrix_to_pose_vector
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Check:
+    """One safety check's outcome (the same shape the robot package reports)."""
+
+    name: str
+    ok: bool
+    detail: str = ""
+
+
+@dataclass
+class GuideRun:
+    """Everything one ``deftrack-guide`` run decided and did (the run record)."""
+
+    source: str
+    task: str
+    frame: int = -1
+    stamp_s: float = 0.0
+    result: TrackResult | None = None
+    T_base_camera: np.ndarray | None = None
+    path_base_m: np.ndarray | None = None
+    normals_base: np.ndarray | None = None
+    poses: list[tuple[str, np.ndarray]] = field(default_factory=list)
+    checks: list[Check] = field(default_factory=list)
+    executed: bool = False
+    outcome: str = "planned"
+    ok: bool = False
+    message: str = ""
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    record_path: str = ""
+
+    def poses_json(self) -> list[dict]:
+        return [
+            {"name": name, "pose": [round(float(v), 6) for v in matrix_to_pose_vector(T)]} for name, T in self.poses
+        ]
+
+    def to_json(self) -> dict:
+        return {
+            "frame": int(self.frame),
+            "stamp_s": float(self.stamp_s),
+            "source": self.source,
+            "task": self.task,
+            "found": bool(self.result.found) if self.result is not None else False,
+            "poses": self.poses_json(),
+            "path_base_m": None if self.path_base_m is None else np.round(self.path_base_m, 6).tolist(),
+            "checks": [{"name": c.name, "ok": bool(c.ok), "detail": c.detail} for c in self.checks],
+            "executed": bool(self.executed),
+            "outcome": self.outcome,
+            "ok": bool(self.ok),
+            "message": self.message,
+        }
+
+
+def average_frames(frames: list[RGBDFrame]) -> RGBDFrame:
+    """One frame from several of a still scene: the median of the valid depth per pixel (0 where fewer
+    than half the frames have depth), the newest colour. Cuts D415 noise by about sqrt(n)."""
+    if len(frames) == 1:
+        return frames[0]
+    stack = np.stack([f.depth for f in frames]).astype(np.float32)
+    valid = stack > 0
+    stack[~valid] = np.nan
+    with np.errstate(all="ignore"):
+        med = np.nanmedian(stack, axis=0)
+    enough = valid.sum(axis=0) * 2 >= len(frames)
+    depth = np.where(enough & np.isfinite(med), np.round(med), 0).astype(np.uint16)
+    last = frames[-1]
+    return RGBDFrame(last.color_rgb, depth, last.depth_scale_m, last.intrinsics, last.stamp_s, last.index,
+                     last.aligned, {**last.meta, "averaged_frames": len(frames)})
+
+
+def select_frame(source_spec: str, config: Config, frame: str | int = "last", reader: str = "auto"
+                 ) -> tuple[RGBDFrame, TrackResult, str]:
+    """Track the source up to the chosen frame (so temporal smoothing applies) and return that frame,
+    its result and the source's name. A live camera averages ``guide.live_average_frames`` frames."""
+    from deftrack.sources import open_source
+    from deftrack.track import iter_tracked
+
+    live = source_spec == "realsense" or source_spec.startswith("realsense:")
+    chosen: tuple[RGBDFrame, TrackResult] | None = None
+    with open_source(source_spec, config, reader=reader) as source:
+        name = source.name or source_spec
+        if live:
+            frames = []
+            for f in source.frames():
+                frames.append(f)
+                if len(frames) >= config.guide.live_average_frames:
+                    break
+            chosen = next(iter_tracked(iter([average_frames(frames)]), config))
+        else:
+            for f, r in iter_tracked(source.frames(), config):
+                chosen = (f, r)
+                if frame != "last" and f.index >= int(frame):
+                    break
+    if chosen is None:
+        raise SourceError(f"{name}: no frames with both colour and depth")
+    if frame != "last" and not live and chosen[0].index != int(frame):
+        raise DeftrackError(f"--frame {frame}: the source has frames 0..{chosen[0].index} only")
+    return chosen[0], chosen[1], name
+
+
+def line_in_base(result: TrackResult, T_base_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) the deformation line on the object's surface and (N, 3) unit normals out of the object,
+    both in the base frame. In ``paper`` mode there is no fitted surface: the measured line and the
+    direction back to the camera stand in for them."""
+    if result.surface_camera_m is not None and result.normal_camera is not None:
+        pts_c, nrm_c = result.surface_camera_m, result.normal_camera
+    else:
+        pts_c = result.line_camera_m
+        nrm_c = -pts_c / np.linalg.norm(pts_c, axis=1, keepdims=True)
+    return apply(T_base_camera, pts_c), nrm_c @ T_base_camera[:3, :3].T
+
+
+def plan_and_check(run: GuideRun, config: Config, q_current: np.ndarray, T_flange_tcp: np.ndarray) -> None:
+    """Build the trajectory from ``run.path_base_m`` and check it; fills ``run.poses`` and ``run.checks``."""
+    from robot.safety import check_trajectory
+    from robot.trajectory import build_trajectory
+
+    from robot.kinematics import URKinematics
+
+    t0 = time.perf_counter()
+    traj = build_trajectory(run.path_base_m, run.normals_base, config.trajectory, task=run.task)
+    run.poses = list(traj.poses)
+    run.timings_ms["trajectory"] = (time.perf_counter() - t0) * 1e3
+    t0 = time.perf_counter()
+    kin = URKinematics(config.robot.model, T_flange_tcp)
+    report = check_trajectory(traj, kin, config.safety, config.trajectory, q_current)
+    run.timings_ms["checks"] = (time.perf_counter() - t0) * 1e3
+    run.checks = [Check(c.name, bool(c.ok), c.detail) for c in report.checks]
+    run._trajectory = traj  # type: ignore[attr-defined]
+
+
+def run_guide(
+    source_spec: str,
+    config: Config,
+    calibration_path: str | Path,
+    task: str | None = None,
+    frame: str | int = "last",
+    execute: bool = False,
+    robot_backend: str | None = None,
+    host: str | None = None,
+    reader: str = "auto",
+    runs_dir: str | Path | None = None,
+    robot_factory=None,
+) -> GuideRun:
+    """The whole chain. Never moves unless ``execute`` and every check passed.
+
+    ``robot_factory(robot_config, backend, host) -> Robot`` defaults to :func:`robot.factory.make_robot`;
+    tests pass one that hands out a prepared simulated robot (e.g. with a fault injected).
+    Returns the run (also written as a run record); raises :class:`DeftrackError` for bad input.
+    """
+    from robot.factory import make_robot, tcp_transform
+
+    from calibration.calib_file import load_calibration
+
+    task = task or config.trajectory.task
+    run = GuideRun(source=source_spec, task=task)
+    calib = load_calibration(calibration_path)
+    factory = robot_factory or make_robot
+    record_dir = Path(runs_dir if runs_dir is not None else config.guide.runs_dir)
+    T_flange_tcp = tcp_transform(config.robot)
+    t_start = time.perf_counter()
+
+    try:
+        f, result, run.source = select_frame(source_spec, config, frame, reader)
+        run.frame, run.stamp_s, run.result = f.index, f.stamp_s, result
+        run.timings_ms["track"] = sum(result.timings_ms.values()) if result.timings_ms else float("nan")
+        robot = factory(config.robot, robot_backend, host)
+        with robot:
+            q_current = robot.get_joints()
+            T_base_tcp_now = robot.get_tcp_pose()
+            if calib.setup == "eye_in_hand":
+                # The camera rides on the flange: its pose in base is the flange pose at capture time,
+                # which is the pose now as long as the arm has not moved since the frame was taken.
+                run.T_base_camera = calib.T_base_camera(T_base_tcp_now @ invert(T_flange_tcp))
+            else:
+                run.T_base_camera = calib.T_base_camera()
+            if not result.found:
+                run.outcome, run.message = "nothing_found", (
+                    f"no deformation found in frame {run.frame}"
+                    + (f" ({result.reason})" if result.reason else "")
+                    + "; nothing moves"
+                )
+                return run
+            run.path_base_m, run.normals_base = line_in_base(result, run.T_base_camera)
+            plan_and_check(run, config, q_current, T_flange_tcp)
+            failed = [c for c in run.checks if not c.ok]
+            if failed:
+                run.outcome = "checks_failed"
+                run.message = "safety checks failed, nothing moved: " + "; ".join(
+                    f"{c.name}: {c.detail}" for c in failed
+                )
+                return run
+            run.timings_ms["frame_to_command"] = (time.perf_counter() - t_start) * 1e3
+            if not execute:
+                run.outcome, run.ok = "dry_run", True
+                run.message = "dry run: all checks passed; nothing moved (add --execute to move)"
+                return run
+            run.executed = True
+            robot.set_tcp(T_flange_tcp)
+            try:
+                move = robot.move_path(run._trajectory.segments())  # type: ignore[attr-defined]
+            except KeyboardInterrupt:
+                robot.stop()
+                run.outcome, run.message = "interrupted", "interrupted (Ctrl-C): the arm was stopped"
+                raise
+            run.timings_ms["motion"] = move.duration_s * 1e3
+            if move.ok:
+                run.outcome, run.ok, run.message = "done", True, f"{task} executed: {move.waypoints_done} waypoints"
+            else:
+                run.outcome = "stopped"
+                run.message = f"motion stopped: {move.reason or 'unknown reason'}"
+            return run
+    except DeftrackError as exc:
+        run.outcome, run.message = "error", str(exc)
+        raise
+    finally:
+        run.record_path = str(write_run_record(record_dir, run, config, calib, calibration_path))
+
+
+def write_run_record(runs_dir: Path, run: GuideRun, config: Config, calib, calibration_path) -> Path:
+    """Write the run record atomically: ``<runs_dir>/<UTC time>_<pid>.json``."""
+    now = _dt.datetime.now(_dt.UTC)
+    path = runs_dir / f"{now.strftime('%Y%m%dT%H%M%S_%fZ')}_{os.getpid()}.json"
+    record = {
+        "tool": "deftrack-guide",
+        "version": __version__,
+        "time_utc": now.isoformat(),
+        **run.to_json(),
+        "config": config.to_dict(),
+        "calibration": {
+            "path": str(calibration_path),
+            "sha256": getattr(calib, "sha256", ""),
+            "setup": getattr(calib, "setup", ""),
+        },
+        "T_base_camera": None if run.T_base_camera is None else np.round(run.T_base_camera, 9).tolist(),
+        "tracker_result": None if run.result is None else run.result.to_json(),
+        "timings_ms": {k: round(v, 3) for k, v in run.timings_ms.items()},
+    }
+    try:
+        write_json_atomic(path, record)
+    except OSError as exc:
+        raise DeftrackError(f"{runs_dir}: cannot write the run record ({exc.strerror})") from None
+    return path
