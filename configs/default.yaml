@@ -1,0 +1,89 @@
+# deftrack default config. Every key is optional: a missing key keeps the value shown here.
+# Load it with --config FILE on deftrack-track, deftrack-guide and deftrack-calibrate.
+# Unknown keys and bad values are errors that name the key. Units are in the key names
+# (_m metres, _mps metres per second, _s seconds, _px pixels, _deg degrees, _rad radians).
+
+camera:                     # a live D415/D435 (source 'realsense' or 'realsense:SERIAL')
+  serial: ""                # empty: the only camera attached
+  width: 1280               # colour and depth resolution: 1280x720, 848x480, 640x480, 640x360, 424x240
+  height: 720
+  fps: 30                   # 6, 15, 30, 60 or 90
+  visual_preset: high_accuracy   # default | high_accuracy | high_density | medium_density | hand
+  warmup_frames: 30         # frames dropped while auto-exposure settles
+  timeout_s: 5.0            # wait for a frame at most this long
+  filters:                  # the SDK's depth post-processing, applied before alignment to colour
+    spatial: true
+    spatial_magnitude: 2
+    spatial_alpha: 0.5
+    spatial_delta: 20
+    temporal: true
+    temporal_alpha: 0.4
+    temporal_delta: 20
+    hole_filling: false
+    hole_filling_mode: 1    # 0 fill from left, 1 farthest from around, 2 nearest from around
+
+source:                     # recordings (ROS 1/2 bags, RealSense SDK .bag/.db3)
+  color_topic: ""           # empty: found automatically (realsense-ros and SDK layouts)
+  depth_topic: ""
+  info_topic: ""
+  depth_info_topic: ""
+  pair_tolerance_s: 0.02    # colour and depth closer than this in time form one frame
+
+detection:                  # Algorithm 1: the white object
+  hsv_low: [0, 0, 150]      # OpenCV HSV: H 0-179, S 0-255, V 0-255
+  hsv_high: [179, 70, 255]
+  morph_kernel_px: 5        # opening/closing of the mask
+  min_area_px: 2000         # blobs smaller than this are ignored
+  target: largest           # largest | center (nearest the image centre)
+  edge_erode_px: 3          # erode the mask to drop flying pixels at the object's edges
+
+tracker:
+  mode: surface             # surface (default): depth below the object's fitted surface; paper: Algorithms 2-3
+  bandwidth_px: 3           # paper mode: maxima within this many columns count as aligned
+  min_deformation_m: 0.003  # below this the frame reports found: false
+  scan: auto                # scan lines: auto | rows | columns
+  ransac_iterations: 200
+  ransac_threshold_px: 2.0
+  curve: auto               # auto (a curve where a line does not fit) | never | polynomial | spline
+  max_poly_degree: 3
+  smoothing_alpha: 0.5      # weight of the newest frame when smoothing the line over time
+  appear_frames: 2          # frames in a row before a deformation is reported as appeared
+  disappear_frames: 3       # ... and as disappeared
+
+robot:
+  backend: sim              # sim | ur (or --robot)
+  model: ur5e               # ur3e | ur5e | ur10e | ur16e
+  host: 127.0.0.1           # controller address for backend ur (or --host)
+  connect_timeout_s: 5.0
+  tcp_offset: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]   # the tool tip in the flange frame, UR pose vector (m, rad)
+  sim_start_joints: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]   # rad
+  sim_rate_hz: 500.0
+  final_pose_tolerance_m: 0.002
+
+trajectory:
+  task: cut                 # cut | mark (or --task)
+  spacing_m: 0.005          # waypoint spacing along the path
+  approach_height_m: 0.05   # approach and retreat this far above the surface
+  cut_depth_m: 0.01         # cut this far below the surface (mark: at the surface)
+  max_cut_depth_m: 0.03     # never deeper than this
+  cut_speed_mps: 0.02
+  approach_speed_mps: 0.1
+  accel_mps2: 0.5
+  blend_radius_m: 0.001
+  tool_x: path              # tool x along the path (a blade along the cut) | base_x | base_y
+
+safety:                     # checked before the first motion; a failure moves nothing
+  workspace_min_m: [-0.8, -0.8, -0.05]   # box in the robot base frame
+  workspace_max_m: [0.8, 0.8, 0.8]
+  table_z_m: 0.0            # no TCP target below the table (base frame z)
+  max_speed_mps: 0.25
+  max_accel_mps2: 1.2
+  max_path_length_m: 0.5
+  max_start_distance_m: 1.0 # the first target at most this far from the TCP now
+  max_joint_step_rad: 0.35  # between neighbouring samples of the path: no configuration flip
+  segment_check_step_m: 0.005
+
+guide:
+  calibration: ""           # default hand-eye calibration file (or --calibration)
+  runs_dir: runs            # run records go here
+  live_average_frames: 5    # a live camera averages this many frames

@@ -1,0 +1,68 @@
+import dataclasses
+
+import pytest
+
+from deftrack.config import Config, config_from_mapping, load_config
+from deftrack.errors import ConfigError
+from tests.conftest import PROJECT_ROOT
+
+DEFAULT = PROJECT_ROOT / "configs" / "default.yaml"
+
+
+def test_default_file_matches_builtin_defaults():
+    """The commented default config documents exactly the built-in defaults, key for key."""
+    assert load_config(DEFAULT) == Config()
+
+
+def test_default_file_names_every_key():
+    text = DEFAULT.read_text()
+    for section in dataclasses.fields(Config):
+        assert f"\n{section.name}:" in text
+        for f in dataclasses.fields(getattr(Config(), section.name)):
+            assert f"  {f.name}:" in text, f"{section.name}.{f.name} is not documented in configs/default.yaml"
+
+
+def test_partial_config_keeps_other_defaults():
+    c = config_from_mapping({"tracker": {"mode": "paper", "bandwidth_px": 5}})
+    assert c.tracker.mode == "paper" and c.tracker.bandwidth_px == 5
+    assert c.tracker.min_deformation_m == Config().tracker.min_deformation_m
+    assert c.robot == Config().robot
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"trackr": {}}, "trackr: unknown key"),
+        ({"tracker": {"bandwith_px": 3}}, "tracker.bandwith_px: unknown key"),
+        ({"tracker": {"mode": "fancy"}}, "tracker.mode: expected one of 'paper', 'surface'"),
+        ({"tracker": {"bandwidth_px": "wide"}}, "tracker.bandwidth_px: expected a whole number"),
+        ({"tracker": {"bandwidth_px": -1}}, "tracker.bandwidth_px must be >= 0"),
+        ({"trajectory": {"cut_speed_mps": 0}}, "trajectory.cut_speed_mps must be > 0"),
+        ({"safety": {"workspace_min_m": [0, 0]}}, "safety.workspace_min_m: expected a list of 3 values"),
+        ({"safety": {"max_speed_mps": 3.0}}, "safety.max_speed_mps must be in (0, 1]"),
+        ({"camera": {"filters": {"spatial": "yes"}}}, "camera.filters.spatial: expected true or false"),
+        ({"robot": "ur"}, "robot: expected a mapping"),
+    ],
+)
+def test_bad_values_name_the_key(data, message):
+    with pytest.raises(ConfigError) as info:
+        config_from_mapping(data, "cell.yaml")
+    assert str(info.value).startswith("cell.yaml: ")
+    assert message in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("tracker: [unclosed\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: not valid YAML at line \d"):
+        load_config(bad)
+    lst = tmp_path / "list.yaml"
+    lst.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="expected a mapping of sections"):
+        load_config(lst)
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    assert load_config(empty) == Config()

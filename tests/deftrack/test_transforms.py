@@ -1,0 +1,69 @@
+import numpy as np
+import pytest
+
+from deftrack import transforms as tf
+
+
+def random_transform(rng):
+    R = tf.rotvec_to_matrix(rng.normal(size=3))
+    return tf.make_transform(R, rng.normal(size=3))
+
+
+def test_rotvec_round_trip_against_opencv():
+    import cv2
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        r = rng.normal(size=3)
+        r *= rng.uniform(0, np.pi - 1e-3) / np.linalg.norm(r)
+        R_cv, _ = cv2.Rodrigues(r)
+        np.testing.assert_allclose(tf.rotvec_to_matrix(r), R_cv, atol=1e-12)
+        np.testing.assert_allclose(tf.matrix_to_rotvec(R_cv), r, atol=1e-9)
+
+
+def test_rotvec_near_pi_keeps_the_rotation():
+    for axis in (np.array([1.0, 0, 0]), np.array([0.0, 1, 1]) / np.sqrt(2), np.array([0.3, -0.4, 0.866])):
+        axis = axis / np.linalg.norm(axis)
+        R = tf.rotvec_to_matrix(axis * np.pi)
+        np.testing.assert_allclose(tf.rotvec_to_matrix(tf.matrix_to_rotvec(R)), R, atol=1e-9)
+
+
+def test_pose_vector_round_trip_and_composition():
+    rng = np.random.default_rng(1)
+    T_base_flange, T_flange_camera = random_transform(rng), random_transform(rng)
+    T_base_camera = T_base_flange @ T_flange_camera
+    p_camera = rng.normal(size=(5, 3))
+    np.testing.assert_allclose(
+        tf.apply(T_base_camera, p_camera), tf.apply(T_base_flange, tf.apply(T_flange_camera, p_camera)), atol=1e-12
+    )
+    np.testing.assert_allclose(tf.invert(T_base_camera) @ T_base_camera, np.eye(4), atol=1e-12)
+    v = tf.matrix_to_pose_vector(T_base_camera)
+    np.testing.assert_allclose(tf.pose_vector_to_matrix(v), T_base_camera, atol=1e-9)
+
+
+def test_quaternion_xyzw():
+    # 90 deg about z: (x, y, z, w) = (0, 0, sin 45, cos 45)
+    R = tf.quat_xyzw_to_matrix([0, 0, np.sqrt(0.5), np.sqrt(0.5)])
+    np.testing.assert_allclose(R @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("T", "message"),
+    [
+        (np.eye(3), "expected shape 4x4, got 3x3"),
+        ([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]], "last row must be"),
+        (np.diag([1.0, 2.0, 1.0, 1.0]), "not orthonormal"),
+        (np.diag([1.0, 1.0, -1.0, 1.0]), "reflection"),
+        ([[1, 0, 0, float("nan")], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], "NaN"),
+        ("abc", "expected"),
+    ],
+)
+def test_check_transform_says_what_is_wrong(T, message):
+    with pytest.raises(ValueError, match=message):
+        tf.check_transform(T, "T_base_camera")
+
+
+def test_transform_error():
+    T = tf.make_transform(tf.rotvec_to_matrix([0, 0, np.radians(2.0)]), [0.001, 0, 0])
+    dt, dr = tf.transform_error(np.eye(4), T)
+    assert dt == pytest.approx(0.001) and dr == pytest.approx(2.0)
