@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         from deftrack.config import load_config
         from deftrack.errors import DeftrackError
         from deftrack.guide import run_guide
-        from deftrack.sources.factory import DEMO_CALIBRATION
+        from deftrack.demo import DEMO_CALIBRATION
 
         config = load_config(args.config)
         calibration = args.calibration or config.guide.calibration

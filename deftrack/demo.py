@@ -1,0 +1,15 @@
+"""The bundled demo: a synthetic RealSense recording of a sponge being pressed, its ground truth and the
+hand-eye calibration of the synthetic cell. ``deftrack-track demo`` and ``deftrack-guide demo`` use them;
+``python -m deftrack.synthetic.make_demo`` rebuilds them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+#: RealSense SDK recording (.db3) written by the SDK's own recorder from rendered frames.
+DEMO_RECORDING = DATA_DIR / "demo.db3"
+#: Ground truth of the demo scene (groove in pixels, camera and base frame; T_base_camera), JSON.
+DEMO_TRUTH = DATA_DIR / "demo_truth.json"
+#: Eye-to-hand calibration of the demo cell (the renderer's true T_base_camera).
+DEMO_CALIBRATION = DATA_DIR / "demo_calibration.yaml"
