@@ -1,0 +1,264 @@
+"""Forward and inverse kinematics of a UR arm (Pinocchio for FK and Jacobians, closed-form IK).
+
+All poses are (4, 4) transforms in the controller's ``base`` frame, metres; joints are (6,) radians.
+
+- ``fk(q) -> T_base_flange``, ``fk_tcp(q) -> T_base_tcp = T_base_flange @ T_flange_tcp``.
+- ``ik_all(T_base_tcp)`` gives up to 8 closed-form solutions (angles in (-pi, pi]), each checked by FK
+  and polished by damped least squares on Pinocchio's Jacobian.
+- ``ik(T_base_tcp, q_seed)`` picks the solution closest to the seed, with every joint shifted by a
+  multiple of 2 pi to lie nearest the seed inside the joint limits.
+- ``signature(q)`` is the arm configuration (shoulder, elbow, wrist), each +1 or -1; it changes only by
+  passing through a singularity, so a change between neighbouring path samples is a configuration flip.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from deftrack.transforms import check_transform, invert
+from robot.models import URModel, build_pinocchio_model, dh_transform, get_model
+
+#: A closed-form solution is kept when its FK matches the target this well (m, rad).
+_IK_ACCEPT_POS_M = 1e-6
+_IK_ACCEPT_ROT_RAD = 1e-6
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class ConfigSignature:
+    """Arm configuration, each +1 or -1.
+
+    shoulder: which of the two base angles reaches the wrist (+1 "right", -1 "left" of the shoulder axis).
+    elbow   : sign of sin(q3) (+1 / -1 are the two elbow postures; which is "up" depends on the shoulder).
+    wrist   : sign of sin(q5) (a change is a wrist flip).
+    """
+
+    shoulder: int
+    elbow: int
+    wrist: int
+
+    def __str__(self) -> str:
+        return (f"shoulder {'right' if self.shoulder > 0 else 'left'}, "
+                f"elbow {'+' if self.elbow > 0 else '-'}, wrist {'+' if self.wrist > 0 else '-'}")
+
+
+def _wrap_pi(a: float) -> float:
+    """Angle in (-pi, pi]."""
+    w = math.remainder(a, _TWO_PI)
+    return math.pi if w == -math.pi else w
+
+
+class URKinematics:
+    """Kinematics of one UR model with a fixed TCP.
+
+    model         : ``ur3e``, ``ur5e``, ``ur10e`` or ``ur16e``.
+    T_flange_tcp  : (4, 4) the tool tip in the flange frame (identity: TCP = flange).
+    """
+
+    def __init__(self, model: str = "ur5e", T_flange_tcp: np.ndarray | None = None) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.ur: URModel = get_model(model)
+        self.model_name = model
+        self.T_flange_tcp = np.eye(4) if T_flange_tcp is None else check_transform(T_flange_tcp, "T_flange_tcp")
+        self.T_tcp_flange = invert(self.T_flange_tcp)
+        self.pin_model = build_pinocchio_model(self.ur)
+        self.pin_data = self.pin_model.createData()
+        self.flange_frame_id = self.pin_model.getFrameId("flange")
+        self.q_min = np.array(self.ur.q_min_rad)
+        self.q_max = np.array(self.ur.q_max_rad)
+        self.qd_max = np.array(self.ur.qd_max_radps)
+        self._d = np.array(self.ur.d_m)
+        self._a = np.array(self.ur.a_m)
+        self._alpha = np.array(self.ur.alpha_rad)
+
+    def set_tcp(self, T_flange_tcp: np.ndarray) -> None:
+        """Replace the TCP offset (4, 4)."""
+        self.T_flange_tcp = check_transform(T_flange_tcp, "T_flange_tcp")
+        self.T_tcp_flange = invert(self.T_flange_tcp)
+
+    # ----------------------------------------------------------------------------------- forward
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """(4, 4) ``T_base_flange`` at joints ``q`` (6,) rad."""
+        pin = self._pin
+        q = np.asarray(q, dtype=float).reshape(6)
+        pin.forwardKinematics(self.pin_model, self.pin_data, q)
+        pin.updateFramePlacement(self.pin_model, self.pin_data, self.flange_frame_id)
+        return np.array(self.pin_data.oMf[self.flange_frame_id].homogeneous)
+
+    def fk_tcp(self, q: np.ndarray) -> np.ndarray:
+        """(4, 4) ``T_base_tcp`` at joints ``q`` (6,) rad."""
+        return self.fk(q) @ self.T_flange_tcp
+
+    def jacobian(self, q: np.ndarray, tcp: bool = True) -> np.ndarray:
+        """(6, 6) geometric Jacobian of the TCP (or flange) at ``q``: rows [v (m/s); w (rad/s)] in base
+        axes, columns per joint rad/s."""
+        pin = self._pin
+        q = np.asarray(q, dtype=float).reshape(6)
+        J = pin.computeFrameJacobian(self.pin_model, self.pin_data, q, self.flange_frame_id,
+                                     pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        J = np.array(J)
+        if tcp:
+            # Shift the reference point from the flange to the TCP: v_tcp = v_flange + w x r.
+            r = self.fk(q)[:3, :3] @ self.T_flange_tcp[:3, 3]
+            J[:3] += np.cross(J[3:].T, r).T
+        return J
+
+    # ----------------------------------------------------------------------------------- limits
+    def within_limits(self, q: np.ndarray, margin_rad: float = 0.0) -> bool:
+        """True when every joint of ``q`` (6,) is inside the position limits (shrunk by ``margin_rad``)."""
+        q = np.asarray(q, dtype=float).reshape(6)
+        return bool(np.all(q >= self.q_min + margin_rad) and np.all(q <= self.q_max - margin_rad))
+
+    def signature(self, q: np.ndarray) -> ConfigSignature:
+        """Configuration of ``q`` (6,) rad: shoulder branch, elbow and wrist signs."""
+        q = np.asarray(q, dtype=float).reshape(6)
+        T = self.fk(q)
+        p05 = T[:3, 3] - self._d[5] * T[:3, 2]
+        phi1 = math.atan2(p05[1], p05[0])
+        shoulder = 1 if _wrap_pi(q[0] - phi1 - math.pi / 2) >= 0 else -1
+        elbow = 1 if math.sin(q[2]) >= 0 else -1
+        wrist = 1 if math.sin(q[4]) >= 0 else -1
+        return ConfigSignature(shoulder, elbow, wrist)
+
+    # ----------------------------------------------------------------------------------- inverse
+    def _dh(self, i: int, q: float) -> np.ndarray:
+        return dh_transform(self._d[i], self._a[i], self._alpha[i], q)
+
+    def _closed_form(self, T06: np.ndarray, q6_default: float) -> list[np.ndarray]:
+        """Up to 8 closed-form solutions for ``T_base_flange`` (wrist centre -> q1, q5, q6, then the planar
+        two-link shoulder/elbow -> q2, q3, q4). Unreachable branches are dropped;
+        at a wrist singularity (sin q5 = 0) q6 is not determined and ``q6_default`` is used."""
+        d4, d6 = self._d[3], self._d[5]
+        a2, a3 = self._a[1], self._a[2]
+        p06 = T06[:3, 3]
+        p05 = p06 - d6 * T06[:3, 2]
+        r05 = math.hypot(p05[0], p05[1])
+        if r05 < abs(d4) - 1e-12:
+            return []
+        phi1 = math.atan2(p05[1], p05[0])
+        phi2 = math.acos(min(1.0, abs(d4) / max(r05, 1e-12)))
+        T60 = invert(T06)
+        out: list[np.ndarray] = []
+        for s1 in (1.0, -1.0):
+            q1 = phi1 + s1 * phi2 + math.pi / 2
+            c1, s1_ = math.cos(q1), math.sin(q1)
+            c5 = (p06[0] * s1_ - p06[1] * c1 - d4) / d6
+            if abs(c5) > 1.0 + 1e-9:
+                continue
+            c5 = max(-1.0, min(1.0, c5))
+            for s5 in (1.0, -1.0):
+                q5 = s5 * math.acos(c5)
+                sin5 = math.sin(q5)
+                if abs(sin5) < 1e-9:
+                    q6 = q6_default
+                else:
+                    q6 = math.atan2((-T60[1, 0] * s1_ + T60[1, 1] * c1) / sin5,
+                                    (T60[0, 0] * s1_ - T60[0, 1] * c1) / sin5)
+                T01 = self._dh(0, q1)
+                T45 = self._dh(4, q5)
+                T56 = self._dh(5, q6)
+                T14 = invert(T01) @ T06 @ invert(T45 @ T56)
+                # Frame 1's x-y plane is the arm plane; z of p14 is the constant d4 offset.
+                p14x, p14y = T14[0, 3], T14[1, 3]
+                r14 = math.hypot(p14x, p14y)
+                c3 = (r14 * r14 - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
+                if abs(c3) > 1.0 + 1e-9 or r14 < 1e-12:
+                    continue
+                c3 = max(-1.0, min(1.0, c3))
+                for s3 in (1.0, -1.0):
+                    q3 = s3 * math.acos(c3)
+                    q2 = math.atan2(p14y, p14x) - math.atan2(a3 * math.sin(q3), a2 + a3 * math.cos(q3))
+                    T13 = self._dh(1, q2) @ self._dh(2, q3)
+                    T34 = invert(T13) @ T14
+                    q4 = math.atan2(T34[1, 0], T34[0, 0])
+                    out.append(np.array([_wrap_pi(v) for v in (q1, q2, q3, q4, q5, q6)]))
+        return out
+
+    def refine(self, T_base_tcp: np.ndarray, q: np.ndarray, iterations: int = 10,
+               damping: float = 1e-6) -> np.ndarray:
+        """Polish ``q`` towards ``T_base_tcp`` by damped least squares on Pinocchio's Jacobian."""
+        pin = self._pin
+        target = pin.SE3(T_base_tcp[:3, :3], T_base_tcp[:3, 3])
+        q = np.asarray(q, dtype=float).copy()
+        for _ in range(iterations):
+            T = self.fk_tcp(q)
+            current = pin.SE3(T[:3, :3], T[:3, 3])
+            # Error in base axes at the TCP: translation difference and rotation log.
+            err = np.concatenate([target.translation - current.translation,
+                                  pin.log3(target.rotation @ current.rotation.T)])
+            if np.linalg.norm(err) < 1e-12:
+                break
+            J = self.jacobian(q)
+            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+            q = q + dq
+        return q
+
+    def pose_error(self, q: np.ndarray, T_base_tcp: np.ndarray) -> tuple[float, float]:
+        """(position error m, rotation error rad) of FK(q) against the target."""
+        T = self.fk_tcp(q)
+        dp = float(np.linalg.norm(T[:3, 3] - T_base_tcp[:3, 3]))
+        # log3 rather than acos of the trace: acos loses half the digits near zero.
+        dr = float(np.linalg.norm(self._pin.log3(T[:3, :3].T @ T_base_tcp[:3, :3])))
+        return dp, dr
+
+    def ik_all(self, T_base_tcp: np.ndarray, q6_default: float = 0.0) -> list[np.ndarray]:
+        """Every IK solution (up to 8) for the TCP pose ``T_base_tcp`` (4, 4), angles in (-pi, pi],
+        each verified by FK to 1 micrometre / 1 microradian."""
+        T_base_tcp = check_transform(T_base_tcp, "T_base_tcp")
+        T06 = T_base_tcp @ self.T_tcp_flange
+        sols = []
+        for q in self._closed_form(T06, q6_default):
+            dp, dr = self.pose_error(q, T_base_tcp)
+            if dp > 1e-10 or dr > 1e-10:
+                # Rounding near a singularity (acos/asin at +-1): polish on the Jacobian.
+                q = np.array([_wrap_pi(v) for v in self.refine(T_base_tcp, q, iterations=3)])
+                dp, dr = self.pose_error(q, T_base_tcp)
+            if dp < _IK_ACCEPT_POS_M and dr < _IK_ACCEPT_ROT_RAD:
+                sols.append(q)
+        return sols
+
+    def _nearest_turn(self, q: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
+        """Shift each joint by multiples of 2 pi to be nearest the seed inside the limits."""
+        out = np.empty(6)
+        for j in range(6):
+            best = None
+            base = q[j] + _TWO_PI * round((q_seed[j] - q[j]) / _TWO_PI)
+            for k in (-1, 0, 1):
+                v = base + k * _TWO_PI
+                if self.q_min[j] <= v <= self.q_max[j] and (best is None or abs(v - q_seed[j]) < abs(best - q_seed[j])):
+                    best = v
+            if best is None:
+                return None
+            out[j] = best
+        return out
+
+    def ik(self, T_base_tcp: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
+        """The IK solution for ``T_base_tcp`` (4, 4) closest (max joint difference, rad) to ``q_seed``
+        (6,) inside the joint limits, or None when the pose is out of reach."""
+        q_seed = np.asarray(q_seed, dtype=float).reshape(6)
+        best, best_cost = None, math.inf
+        for q in self.ik_all(T_base_tcp, q6_default=q_seed[5]):
+            qs = self._nearest_turn(q, q_seed)
+            if qs is None:
+                continue
+            cost = float(np.max(np.abs(qs - q_seed)))
+            if cost < best_cost:
+                best, best_cost = qs, cost
+        return best
+
+    def ik_near(self, T_base_tcp: np.ndarray, q_seed: np.ndarray, max_step_rad: float = 0.5) -> np.ndarray | None:
+        """Fast IK for small moves: damped least squares from the seed (no branch search). Returns None
+        when it does not converge to 1 micrometre or the solution is more than ``max_step_rad`` away
+        or outside the joint limits; callers then fall back to :meth:`ik`."""
+        q = self.refine(T_base_tcp, np.asarray(q_seed, dtype=float).reshape(6), iterations=8)
+        dp, dr = self.pose_error(q, T_base_tcp)
+        if dp > _IK_ACCEPT_POS_M or dr > _IK_ACCEPT_ROT_RAD:
+            return None
+        if float(np.max(np.abs(q - q_seed))) > max_step_rad or not self.within_limits(q):
+            return None
+        return q
