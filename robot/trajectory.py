@@ -1,0 +1,226 @@
+"""A cut or mark trajectory along a surface path: approach above the start, plunge, follow the path, retreat.
+
+Input is a path on the object's surface in the robot ``base`` frame (metres) with the outward surface
+normals. The tool's z axis points INTO the object (``z = -normal``, smoothed along the path); its x axis
+follows the path direction (a blade along the cut) or the base x / y axis, projected orthogonal to z;
+``y = z x x``. All poses are ``T_base_tcp`` (4, 4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from deftrack.errors import DeftrackError
+from deftrack.transforms import make_transform, matrix_to_pose_vector
+from robot.base import PathSegment
+from robot.config import TrajectoryConfig
+
+#: Half-width (in samples) of the smoothing window for path directions.
+_SMOOTH_HALF_WIDTH = 2
+#: A blend must stay below half the waypoint spacing or the controller rejects the path.
+_BLEND_SPACING_FRACTION = 0.45
+
+
+class TrajectoryError(DeftrackError):
+    """The path or normals cannot make a trajectory (shape, too short, degenerate orientation)."""
+
+
+@dataclass
+class Trajectory:
+    """Named TCP poses in motion order and the surface path they were built from.
+
+    poses            : list of (name, (4, 4) T_base_tcp), names "approach", "start", "path"..., "end", "retreat".
+    path_surface_m   : (M, 3) the resampled path on the surface, base frame, metres.
+    normals_base     : (M, 3) smoothed unit outward normals at those points.
+    depth_m          : how far below the surface the tool runs (0 for a mark).
+    """
+
+    task: str
+    poses: list[tuple[str, np.ndarray]]
+    path_surface_m: np.ndarray
+    normals_base: np.ndarray
+    depth_m: float
+    cfg: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+
+    @property
+    def names(self) -> list[str]:
+        return [n for n, _ in self.poses]
+
+    @property
+    def matrices(self) -> list[np.ndarray]:
+        return [T for _, T in self.poses]
+
+    @property
+    def positions_m(self) -> np.ndarray:
+        """(K, 3) TCP positions of all poses, base frame."""
+        return np.array([T[:3, 3] for _, T in self.poses])
+
+    @property
+    def path_length_m(self) -> float:
+        """Arc length of the surface path, metres."""
+        return float(np.linalg.norm(np.diff(self.path_surface_m, axis=0), axis=1).sum())
+
+    def segments(self) -> list[PathSegment]:
+        """The moves: approach (approach speed), plunge and cut (cut speed; the cut blended with
+        ``blend_radius_m``, capped below half the waypoint spacing), retreat (approach speed)."""
+        c = self.cfg
+        T = self.matrices
+        spacing = float(np.linalg.norm(np.diff(self.path_surface_m, axis=0), axis=1).min())
+        blend = min(c.blend_radius_m, _BLEND_SPACING_FRACTION * spacing)
+        return [
+            PathSegment([T[0]], c.approach_speed_mps, c.accel_mps2, 0.0, "approach"),
+            PathSegment([T[1]], c.cut_speed_mps, c.accel_mps2, 0.0, "plunge"),
+            PathSegment(T[2:-1], c.cut_speed_mps, c.accel_mps2, blend, self.task),
+            PathSegment([T[-1]], c.approach_speed_mps, c.accel_mps2, 0.0, "retreat"),
+        ]
+
+    def pose_vectors(self) -> list[dict]:
+        """``[{"name": ..., "pose": [x, y, z, rx, ry, rz]}, ...]`` (m, rad) for printing and JSON."""
+        return [{"name": n, "pose": [float(v) for v in matrix_to_pose_vector(T)]} for n, T in self.poses]
+
+
+def _as_points(a: object, name: str) -> np.ndarray:
+    try:
+        A = np.asarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise TrajectoryError(f"{name}: expected an (N, 3) array of numbers") from None
+    if A.ndim != 2 or A.shape[1] != 3:
+        raise TrajectoryError(f"{name}: expected shape (N, 3), got {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise TrajectoryError(f"{name}: contains NaN or infinite values")
+    return A
+
+
+def _unit_rows(V: np.ndarray, name: str) -> np.ndarray:
+    n = np.linalg.norm(V, axis=1)
+    if np.any(n < 1e-9):
+        i = int(np.argmin(n))
+        raise TrajectoryError(f"{name}: vector {i} has zero length")
+    return V / n[:, None]
+
+
+def _smooth(V: np.ndarray, half_width: int) -> np.ndarray:
+    """Moving average along the rows, window shrinking at the ends (keeps the end values meaningful)."""
+    if half_width <= 0 or len(V) < 3:
+        return V.copy()
+    out = np.empty_like(V)
+    n = len(V)
+    for i in range(n):
+        lo, hi = max(0, i - half_width), min(n, i + half_width + 1)
+        out[i] = V[lo:hi].mean(axis=0)
+    return out
+
+
+def _arc_length(P: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+
+
+def resample_path(points_m: np.ndarray, normals: np.ndarray, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Resample a polyline at equal arc length, the largest step <= ``spacing_m`` that divides the length.
+
+    Returns ((M, 3) points, (M, 3) unit normals interpolated along the arc). Repeated points are dropped.
+    """
+    step = np.linalg.norm(np.diff(points_m, axis=0), axis=1)
+    keep = np.concatenate([[True], step > 1e-9])
+    P, Nn = points_m[keep], normals[keep]
+    if len(P) < 2:
+        raise TrajectoryError("path: needs at least 2 distinct points")
+    s = _arc_length(P)
+    length = float(s[-1])
+    m = max(2, math.ceil(length / spacing_m - 1e-9) + 1)
+    s_new = np.linspace(0.0, length, m)
+    P_new = np.column_stack([np.interp(s_new, s, P[:, k]) for k in range(3)])
+    N_new = np.column_stack([np.interp(s_new, s, Nn[:, k]) for k in range(3)])
+    return P_new, _unit_rows(N_new, "normals")
+
+
+def smooth_normals(s_in_m: np.ndarray, normals: np.ndarray, s_out_m: np.ndarray, sigma_m: float) -> np.ndarray:
+    """Unit normals at arc lengths ``s_out_m`` from noisy ``normals`` (N, 3) at ``s_in_m``: a Gaussian-weighted
+    local linear fit along the arc (sigma ``sigma_m``, cut at 3 sigma). The linear term keeps the path ends
+    unbiased on a curved surface, where a plain average would lean towards the interior."""
+    ds = s_out_m[:, None] - s_in_m[None, :]
+    W = np.exp(-0.5 * (ds / sigma_m) ** 2) * (np.abs(ds) <= 3.0 * sigma_m)
+    if np.any(W.sum(axis=1) <= 0):
+        raise TrajectoryError(f"normals: smoothing window {sigma_m} m has no samples at some path points")
+    out = np.empty((len(s_out_m), 3))
+    for i in range(len(s_out_m)):
+        w = W[i]
+        sw = w.sum()
+        mean_d = (w * ds[i]).sum() / sw
+        var_d = (w * (ds[i] - mean_d) ** 2).sum() / sw
+        mean_n = (w[:, None] * normals).sum(axis=0) / sw
+        if var_d < 1e-12:
+            out[i] = mean_n
+            continue
+        slope = (w[:, None] * (ds[i] - mean_d)[:, None] * (normals - mean_n)).sum(axis=0) / (sw * var_d)
+        # The fit is n(d) = mean_n + slope (d - mean_d) around this output point; evaluate at d = 0.
+        out[i] = mean_n - slope * mean_d
+    return _unit_rows(out, "normals")
+
+
+def _tool_frames(P: np.ndarray, N: np.ndarray, tool_x: str) -> list[np.ndarray]:
+    """(3, 3) rotations per point: z = -normal, x from the path direction or a base axis."""
+    Z = -N
+    if tool_x == "path":
+        D = np.gradient(P, axis=0)
+        D = _smooth(D, _SMOOTH_HALF_WIDTH)
+    else:
+        axis = np.array([1.0, 0.0, 0.0]) if tool_x == "base_x" else np.array([0.0, 1.0, 0.0])
+        D = np.tile(axis, (len(P), 1))
+    frames = []
+    for i in range(len(P)):
+        z = Z[i]
+        x = D[i] - np.dot(D[i], z) * z
+        nx = np.linalg.norm(x)
+        if nx < 1e-6:
+            what = "the path direction" if tool_x == "path" else f"base {tool_x[-1]}"
+            raise TrajectoryError(
+                f"trajectory.tool_x={tool_x!r}: {what} is parallel to the surface normal at path point {i}; "
+                f"no tool x axis can be made")
+        x = x / nx
+        y = np.cross(z, x)
+        frames.append(np.column_stack([x, y, z]))
+    return frames
+
+
+def build_trajectory(path_base_m: np.ndarray, normals_base: np.ndarray, cfg: TrajectoryConfig,
+                     task: str | None = None) -> Trajectory:
+    """Cut/mark trajectory along a surface path.
+
+    path_base_m  : (N, 3) points on the object's surface, base frame, metres, in the cut direction.
+    normals_base : (N, 3) outward unit surface normals at those points (re-normalised here).
+    cfg          : spacing, heights, depth, speeds, tool x choice.
+    task         : "cut" or "mark" (None: ``cfg.task``). A cut runs ``min(cut_depth_m, max_cut_depth_m)``
+                   below the surface; a mark runs on it.
+    """
+    task = cfg.task if task is None else task
+    if task not in ("cut", "mark"):
+        raise TrajectoryError(f"task must be 'cut' or 'mark', got {task!r}")
+    P_in = _as_points(path_base_m, "path")
+    N_in = _as_points(normals_base, "normals")
+    if len(P_in) != len(N_in):
+        raise TrajectoryError(f"normals: expected one per path point ({len(P_in)}), got {len(N_in)}")
+    if len(P_in) < 2:
+        raise TrajectoryError(f"path: needs at least 2 points, got {len(P_in)}")
+    N_in = _unit_rows(N_in, "normals")
+
+    P, _ = resample_path(P_in, N_in, cfg.spacing_m)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(P_in, axis=0), axis=1) > 1e-9])
+    s_in = _arc_length(P_in[keep])
+    # At least one input step wide, so sparse input still has neighbours (two points: plain interpolation).
+    sigma_m = max(cfg.spacing_m, float(np.diff(s_in).max()))
+    N = smooth_normals(s_in, N_in[keep], _arc_length(P), sigma_m=sigma_m)
+    frames = _tool_frames(P, N, cfg.tool_x)
+    depth_m = min(cfg.cut_depth_m, cfg.max_cut_depth_m) if task == "cut" else 0.0
+
+    poses: list[tuple[str, np.ndarray]] = []
+    # Approach and retreat keep the tool orientation of the first/last point, above it along the normal.
+    poses.append(("approach", make_transform(frames[0], P[0] + cfg.approach_height_m * N[0])))
+    for i in range(len(P)):
+        name = "start" if i == 0 else "end" if i == len(P) - 1 else "path"
+        poses.append((name, make_transform(frames[i], P[i] - depth_m * N[i])))
+    poses.append(("retreat", make_transform(frames[-1], P[-1] + cfg.approach_height_m * N[-1])))
+    return Trajectory(task=task, poses=poses, path_surface_m=P, normals_base=N, depth_m=depth_m, cfg=cfg)
