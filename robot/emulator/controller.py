@@ -1,0 +1,509 @@
+"""The emulated controller: robot and safety state, the ``rtde_control`` command handshake, motion in
+real time, the record of executed motions and fault injection.
+
+Every public method takes the lock; a tick thread (:meth:`Controller.run`) advances the state at about
+500 Hz and publishes the RTDE output values as one dict that the stream threads read without locking.
+Times are seconds since the controller started (the RTDE ``timestamp``).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from deftrack.transforms import matrix_to_pose_vector, pose_vector_to_matrix
+from robot.emulator.arm import ArmModel
+from robot.emulator.motion import Run, Target, group_targets, make_run
+from robot.emulator.script import Program
+
+log = logging.getLogger(__name__)
+
+# RTDE enumerations (UR RTDE guide).
+ROBOT_MODES = {
+    "no_controller": -1, "disconnected": 0, "confirm_safety": 1, "booting": 2, "power_off": 3,
+    "power_on": 4, "idle": 5, "backdrive": 6, "running": 7,
+}
+SAFETY_MODES = {"normal": 1, "reduced": 2, "protective_stop": 3, "recovery": 4, "safeguard_stop": 5,
+                "system_emergency_stop": 6, "robot_emergency_stop": 7, "violation": 8, "fault": 9}
+RUNTIME_STOPPED, RUNTIME_PLAYING = 1, 2
+SAFETY_BIT_NORMAL, SAFETY_BIT_PROTECTIVE = 1 << 0, 1 << 2
+SAFETY_BIT_ROBOT_ESTOP, SAFETY_BIT_ESTOP = 1 << 6, 1 << 7
+STATUS_POWER_ON, STATUS_PROGRAM_RUNNING = 1, 2
+JOINT_RUNNING_MODE, JOINT_POWER_OFF_MODE = 253, 239
+
+# Command ids of the ur_rtde 1.6.5 control script.
+CMD_NAMES = {
+    0: "clear", 1: "movej", 2: "movej_ik", 3: "movel", 4: "movel_fk", 17: "set_payload",
+    29: "set_tcp", 31: "protective_stop", 33: "stopl", 34: "stopj", 35: "set_watchdog", 45: "move_path",
+    47: "is_steady", 255: "stop_script",
+}
+READY, DONE = 1, 2
+#: Deceleration of a protective or emergency stop (m/s^2 along the path, rad/s^2 for joints).
+FAULT_DECEL = 10.0
+PROGRAM_STOP_DECEL = 4.0
+MAX_SAMPLES = 200_000
+MAX_EVENTS = 10_000
+
+
+@dataclass
+class Motion:
+    """One executed motion as the emulator recorded it."""
+
+    id: int
+    kind: str                      # "move_path", "movel", "movej"
+    targets: list[Target]
+    asynchronous: bool
+    start_t: float
+    end_t: float | None = None
+    end_reason: str = ""           # "done", "protective_stop", "emergency_stop", "stopl", "program_stopped"
+    samples: list[list[float]] = field(default_factory=list)  # [t, x, y, z, rx, ry, rz] TCP in base
+    # internal
+    groups: list[list[int]] = field(default_factory=list)
+    run: Run | None = None
+    run_index: int = -1
+    run_start_t: float = 0.0
+    total_length: float = 0.0
+    length_done: float = 0.0
+
+    def as_dict(self) -> dict:
+        return {
+            "id": self.id, "kind": self.kind, "asynchronous": self.asynchronous,
+            "targets": [
+                {"kind": t.kind, "pose": list(t.pose), "speed": t.speed, "accel": t.accel, "blend_m": t.blend_m}
+                for t in self.targets
+            ],
+            "start_t": self.start_t, "end_t": self.end_t, "end_reason": self.end_reason,
+            "samples": self.samples,
+        }
+
+
+@dataclass
+class Fault:
+    """A pending injected fault: ``kind`` "protective_stop" or "emergency_stop", fired ``after_s`` into
+    the next (or current) motion, or when that motion has covered ``at_fraction`` of its path length."""
+
+    kind: str
+    after_s: float | None = None
+    at_fraction: float | None = None
+    armed_t: float | None = None   # start time of the motion it watches
+
+
+class Controller:
+    """State of one emulated UR controller."""
+
+    def __init__(self, model: str = "ur5e", start_joints: np.ndarray | None = None,
+                 T_flange_tcp: np.ndarray | None = None, rate_hz: float = 500.0) -> None:
+        self.lock = threading.RLock()
+        self.t0 = time.monotonic()
+        self.period_s = 1.0 / rate_hz
+        self.arm = ArmModel(model, T_flange_tcp)
+        self.q = np.asarray(
+            start_joints if start_joints is not None else (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0), dtype=float
+        )
+        self.pose = matrix_to_pose_vector(self.arm.fk_tcp(self.q))
+        self.qd = np.zeros(6)
+        self.tcp_speed = np.zeros(6)
+        self.robot_mode = ROBOT_MODES["running"]
+        self.safety_mode = SAFETY_MODES["normal"]
+        self.safety_bits = SAFETY_BIT_NORMAL
+        self.remote_control = True
+        self.runtime_state = RUNTIME_STOPPED
+        self.program: Program | None = None
+        self.program_name = ""
+        self.inputs: dict[str, object] = {}
+        self.out_int = [0] * 48
+        self.out_double = [0.0] * 48
+        self.executing_cmd = False
+        self.pending_done = False      # a synchronous command is running; signal done when it ends
+        self.async_wr_count = 0
+        self.async_op_id = 0
+        self.motion: Motion | None = None
+        self.motions: list[Motion] = []
+        self.events: list[dict] = []
+        self.faults: list[Fault] = []
+        self._stopping_for: str = ""
+        self._last_tick_t = 0.0
+        self.outputs: dict[str, object] = {}
+        self._publish(0.0)
+
+    # ---- time, records -------------------------------------------------------------------------------
+    def now(self) -> float:
+        return time.monotonic() - self.t0
+
+    def event(self, kind: str, **details: object) -> None:
+        if len(self.events) < MAX_EVENTS:
+            self.events.append({"t": round(self.now(), 4), "event": kind, **details})
+        log.info("%s %s", kind, details)
+
+    # ---- registers -----------------------------------------------------------------------------------
+    @property
+    def reg_offset(self) -> int:
+        return self.program.reg_offset_int if self.program else 0
+
+    def _in_int(self, i: int) -> int:
+        return int(self.inputs.get(f"input_int_register_{i + self.reg_offset}", 0))
+
+    def _in_double(self, i: int) -> float:
+        return float(self.inputs.get(f"input_double_register_{i + self.reg_offset}", 0.0))
+
+    def _set_out_int(self, i: int, value: int) -> None:
+        self.out_int[i + self.reg_offset] = int(value)
+
+    def set_inputs(self, values: dict[str, object]) -> None:
+        with self.lock:
+            self.inputs.update(values)
+
+    def _write_async_progress(self, value: int) -> None:
+        # Same bit layout as the control script: op id in bits 24-30, write count 16-23, running bit 15.
+        self.async_wr_count = (self.async_wr_count + 1) % 128
+        if value == 0:
+            self.async_op_id = (self.async_op_id + 1) % 128
+        word = self.async_wr_count * 65536 + self.async_op_id * 16777216
+        if value >= 0:
+            word += min(value, 32767) + 32768
+        self._set_out_int(2, word)
+
+    # ---- program life ----------------------------------------------------------------------------------
+    def start_program(self, program: Program) -> str:
+        """Start an uploaded program; returns "" or why it was not started."""
+        with self.lock:
+            reason = ""
+            if not self.remote_control:
+                reason = "robot is in local control"
+            elif self.robot_mode != ROBOT_MODES["running"]:
+                reason = f"robot mode is {self.robot_mode_name()}"
+            elif self.safety_mode != SAFETY_MODES["normal"]:
+                reason = f"safety mode is {self.safety_mode_name()}"
+            if reason:
+                self.event("program_not_started", program=program.name, reason=reason)
+                return reason
+            if self.runtime_state == RUNTIME_PLAYING:
+                self._stop_program("replaced by a new program")
+            self.program = program
+            self.program_name = program.name
+            self.runtime_state = RUNTIME_PLAYING
+            self.executing_cmd = False
+            self.pending_done = False
+            self._write_async_progress(-1)
+            self._set_out_int(0, READY)
+            self.event("program_started", program=program.name, reg_offset_int=program.reg_offset_int,
+                       path_targets=len(program.path))
+            return ""
+
+    def _stop_program(self, reason: str) -> None:
+        if self.runtime_state != RUNTIME_PLAYING:
+            return
+        self.runtime_state = RUNTIME_STOPPED
+        self.executing_cmd = False
+        self.pending_done = False
+        if self.motion is not None and self.motion.end_t is None:
+            self._begin_stop(PROGRAM_STOP_DECEL, "program_stopped")
+        self.event("program_stopped", reason=reason)
+
+    def stop_program(self, reason: str = "dashboard stop") -> None:
+        with self.lock:
+            self._stop_program(reason)
+
+    # ---- commands ----------------------------------------------------------------------------------------
+    def _script_step(self) -> None:
+        """One pass of the control script's main loop."""
+        if self.runtime_state != RUNTIME_PLAYING:
+            return
+        cmd = self._in_int(0)
+        if self.pending_done:
+            if self.motion is None or self.motion.end_t is not None:
+                self.pending_done = False
+                self._set_out_int(0, DONE)
+            return
+        if cmd != 0 and not self.executing_cmd:
+            self.executing_cmd = True
+            self._process(cmd)
+            if self.runtime_state == RUNTIME_PLAYING and not self.pending_done:
+                self._set_out_int(0, DONE)
+        elif cmd == 0:
+            self.executing_cmd = False
+            self._set_out_int(0, READY)
+
+    def _pose_regs(self, first: int = 0) -> list[float]:
+        return [self._in_double(first + i) for i in range(6)]
+
+    def _process(self, cmd: int) -> None:
+        name = CMD_NAMES.get(cmd, f"cmd_{cmd}")
+        asynchronous = self._in_int(1) == 1
+        details: dict[str, object] = {"id": cmd, "async": asynchronous}
+        if cmd in (1, 3):
+            target = Target("j" if cmd == 1 else "l", tuple(self._pose_regs()), self._in_double(6),
+                            self._in_double(7), 0.0)
+            details.update(target=list(target.pose), speed=target.speed, accel=target.accel)
+            self._start_motion("movej" if cmd == 1 else "movel", [target], asynchronous)
+        elif cmd == 45:
+            targets = self.program.path if self.program else []
+            details.update(targets=len(targets))
+            self._start_motion("move_path", list(targets), asynchronous)
+        elif cmd in (33, 34):
+            decel = self._in_double(0)
+            details.update(decel=decel)
+            if self.motion is not None and self.motion.end_t is None:
+                self._begin_stop(decel if decel > 0 else 10.0, "stopl" if cmd == 33 else "stopj")
+                if not asynchronous:
+                    self.pending_done = True
+        elif cmd == 29:
+            pose = self._pose_regs()
+            details.update(tcp=pose)
+            self._set_tcp(pose_vector_to_matrix(pose))
+        elif cmd == 31:
+            self._fault("protective_stop", "triggerProtectiveStop")
+        elif cmd == 255:
+            self._stop_program("stop script command")
+        else:
+            details.update(doubles=self._pose_regs(), ints=[self._in_int(i) for i in range(1, 4)])
+        self.event("command", name=name, **details)
+
+    def _set_tcp(self, T_flange_tcp: np.ndarray) -> None:
+        self.arm.set_tcp(T_flange_tcp)
+        self.pose = matrix_to_pose_vector(self.arm.fk_tcp(self.q))
+
+    # ---- motion -----------------------------------------------------------------------------------------
+    def _start_motion(self, kind: str, targets: list[Target], asynchronous: bool) -> None:
+        if self.motion is not None and self.motion.end_t is None:
+            self._end_motion("replaced")
+        now = self.now()
+        motion = Motion(id=len(self.motions) + 1, kind=kind, targets=targets, asynchronous=asynchronous,
+                        start_t=now, groups=group_targets(targets))
+        prev = self.pose[:3]
+        for target in targets:
+            if target.kind == "l":
+                motion.total_length += float(np.linalg.norm(np.asarray(target.pose[:3]) - prev))
+                prev = np.asarray(target.pose[:3])
+        motion.samples.append([round(now, 5), *map(float, self.pose)])
+        self.motion = motion
+        if len(self.motions) >= 1000:
+            self.motions.pop(0)
+        self.motions.append(motion)
+        for fault in self.faults:
+            if fault.armed_t is None:
+                fault.armed_t = now
+        if asynchronous:
+            self._write_async_progress(0)
+        else:
+            self.pending_done = True
+        self._next_run(motion, now)
+
+    def _next_run(self, motion: Motion, now: float) -> None:
+        if motion.run is not None:
+            motion.length_done += motion.run.length if motion.run.kind == "l" else 0.0
+        motion.run_index += 1
+        if motion.run_index >= len(motion.groups):
+            self._end_motion("done")
+            return
+        group = motion.groups[motion.run_index]
+        start = self.pose if motion.targets[group[0]].kind == "l" else self.q
+        motion.run = make_run(start, motion.targets, group)
+        motion.run_start_t = now
+        if motion.asynchronous:
+            self._write_async_progress(group[0])
+
+    def _begin_stop(self, decel: float, reason: str) -> None:
+        motion = self.motion
+        if motion is None or motion.run is None or motion.end_t is not None:
+            return
+        motion.run.stop(self.now() - motion.run_start_t, decel)
+        motion.run_start_t = self.now()
+        motion.groups = motion.groups[: motion.run_index + 1]
+        self._stopping_for = reason
+
+    def _end_motion(self, reason: str) -> None:
+        motion = self.motion
+        if motion is None or motion.end_t is not None:
+            return
+        motion.end_t = self.now()
+        motion.end_reason = reason
+        motion.samples.append([round(motion.end_t, 5), *map(float, self.pose)])
+        self.qd[:] = 0.0
+        self.tcp_speed[:] = 0.0
+        if motion.asynchronous and reason in ("done", "stopl", "stopj"):
+            self._write_async_progress(-1)
+        self.event("motion_end", motion=motion.id, reason=reason, samples=len(motion.samples))
+
+    def _advance_motion(self, now: float) -> None:
+        motion = self.motion
+        if motion is None or motion.end_t is not None or motion.run is None:
+            return
+        run = motion.run
+        point, _, _ = run.sample(now - motion.run_start_t)
+        q_prev, pose_prev = self.q.copy(), self.pose.copy()
+        if run.kind == "l":
+            q = self.arm.ik_tcp(pose_vector_to_matrix(point), self.q)
+            if q is not None:
+                self.q = q
+            self.pose = point
+        else:
+            self.q = point
+            self.pose = matrix_to_pose_vector(self.arm.fk_tcp(point))
+        dt = max(now - self._last_tick_t, 1e-4)
+        self.qd = (self.q - q_prev) / dt
+        self.tcp_speed = (self.pose - pose_prev) / dt
+        if len(motion.samples) < MAX_SAMPLES:
+            motion.samples.append([round(now, 5), *map(float, self.pose)])
+        if now - motion.run_start_t >= run.duration:
+            if self._stopping_for:
+                reason, self._stopping_for = self._stopping_for, ""
+                self._end_motion(reason)
+            else:
+                self._next_run(motion, now)
+
+    def fraction_done(self) -> float:
+        motion = self.motion
+        if motion is None or motion.run is None or motion.total_length <= 0:
+            return 0.0
+        s, _ = motion.run.profile.at(self.now() - motion.run_start_t)
+        return (motion.length_done + (s if motion.run.kind == "l" else 0.0)) / motion.total_length
+
+    # ---- faults -------------------------------------------------------------------------------------------
+    def inject(self, kind: str, after_s: float | None = None, at_fraction: float | None = None) -> None:
+        """Arm a fault; with neither ``after_s`` nor ``at_fraction`` it fires now."""
+        with self.lock:
+            if after_s is None and at_fraction is None:
+                self._fault(kind, "injected")
+                return
+            armed = self.now() if self.motion is not None and self.motion.end_t is None else None
+            self.faults.append(Fault(kind, after_s, at_fraction, armed))
+            self.event("fault_armed", kind=kind, after_s=after_s, at_fraction=at_fraction)
+
+    def _check_faults(self, now: float) -> None:
+        for fault in list(self.faults):
+            if fault.armed_t is None:
+                continue
+            due = fault.after_s is not None and now - fault.armed_t >= fault.after_s
+            due = due or (fault.at_fraction is not None and self.motion is not None
+                          and self.motion.end_t is None and self.fraction_done() >= fault.at_fraction)
+            if due:
+                self.faults.remove(fault)
+                self._fault(fault.kind, "injected")
+
+    def _fault(self, kind: str, cause: str) -> None:
+        fraction = self.fraction_done()
+        if kind == "protective_stop":
+            self.safety_mode = SAFETY_MODES["protective_stop"]
+            self.safety_bits = SAFETY_BIT_PROTECTIVE
+        elif kind == "emergency_stop":
+            self.safety_mode = SAFETY_MODES["robot_emergency_stop"]
+            self.safety_bits = SAFETY_BIT_ROBOT_ESTOP | SAFETY_BIT_ESTOP
+        else:
+            raise ValueError(f"unknown fault {kind!r}: expected protective_stop or emergency_stop")
+        self.event(kind, cause=cause, fraction=round(fraction, 4))
+        if self.motion is not None and self.motion.end_t is None:
+            self._begin_stop(FAULT_DECEL, kind)
+        # The controller halts the program: the script never signals "done" for the interrupted move.
+        if self.runtime_state == RUNTIME_PLAYING:
+            self.runtime_state = RUNTIME_STOPPED
+            self.executing_cmd = False
+            self.pending_done = False
+            self.event("program_stopped", reason=kind)
+        if kind == "emergency_stop":
+            self.robot_mode = ROBOT_MODES["power_off"]
+
+    def unlock_protective_stop(self) -> bool:
+        with self.lock:
+            if self.safety_mode != SAFETY_MODES["protective_stop"]:
+                return False
+            self.safety_mode = SAFETY_MODES["normal"]
+            self.safety_bits = SAFETY_BIT_NORMAL
+            self.event("protective_stop_unlocked")
+            return True
+
+    def clear_faults(self) -> None:
+        """Release any stop, power on and release brakes (as an operator at the pendant would)."""
+        with self.lock:
+            self.faults.clear()
+            self.safety_mode = SAFETY_MODES["normal"]
+            self.safety_bits = SAFETY_BIT_NORMAL
+            self.robot_mode = ROBOT_MODES["running"]
+            self.event("faults_cleared")
+
+    def set_robot_mode(self, mode: str) -> None:
+        with self.lock:
+            if mode not in ROBOT_MODES:
+                raise ValueError(f"robot mode must be one of {sorted(ROBOT_MODES)}, got {mode!r}")
+            self.robot_mode = ROBOT_MODES[mode]
+            if mode != "running":
+                self._stop_program(f"robot mode {mode}")
+            self.event("robot_mode", mode=mode)
+
+    def robot_mode_name(self) -> str:
+        return next((k for k, v in ROBOT_MODES.items() if v == self.robot_mode), str(self.robot_mode))
+
+    def safety_mode_name(self) -> str:
+        return next((k for k, v in SAFETY_MODES.items() if v == self.safety_mode), str(self.safety_mode))
+
+    # ---- tick ---------------------------------------------------------------------------------------------
+    def tick(self) -> None:
+        with self.lock:
+            now = self.now()
+            self._check_faults(now)
+            self._advance_motion(now)
+            self._script_step()
+            self._last_tick_t = now
+            self._publish(now)
+
+    def run(self, stop: threading.Event) -> None:
+        """Tick until ``stop`` is set."""
+        next_t = time.monotonic()
+        while not stop.is_set():
+            self.tick()
+            next_t += self.period_s
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                stop.wait(delay)
+            else:
+                next_t = time.monotonic()   # fell behind (busy machine): do not try to catch up
+
+    def _publish(self, now: float) -> None:
+        powered = self.robot_mode in (ROBOT_MODES["idle"], ROBOT_MODES["running"], ROBOT_MODES["power_on"])
+        playing = self.runtime_state == RUNTIME_PLAYING
+        T_base_flange = pose_vector_to_matrix(self.pose) @ self.arm.T_tcp_flange
+        out: dict[str, object] = {
+            "timestamp": now,
+            "target_q": list(self.q), "actual_q": list(self.q),
+            "target_qd": list(self.qd), "actual_qd": list(self.qd),
+            "target_qdd": [0.0] * 6, "target_current": [0.0] * 6, "target_moment": [0.0] * 6,
+            "actual_current": [0.0] * 6, "joint_control_output": [0.0] * 6,
+            "actual_TCP_pose": list(self.pose), "target_TCP_pose": list(self.pose),
+            "actual_TCP_speed": list(self.tcp_speed), "target_TCP_speed": list(self.tcp_speed),
+            "actual_TCP_force": [0.0] * 6, "ft_raw_wrench": [0.0] * 6, "actual_current_as_torque": [0.0] * 6,
+            "actual_current_window": [0.0] * 6,
+            "tcp_offset": list(matrix_to_pose_vector(self.arm.T_flange_tcp)),
+            "joint_temperatures": [30.0] * 6, "actual_joint_voltage": [48.0 if powered else 0.0] * 6,
+            "joint_mode": [JOINT_RUNNING_MODE if powered else JOINT_POWER_OFF_MODE] * 6,
+            "robot_mode": self.robot_mode, "safety_mode": self.safety_mode, "safety_status": self.safety_mode,
+            "runtime_state": self.runtime_state,
+            "robot_status_bits": (STATUS_POWER_ON if powered else 0) | (STATUS_PROGRAM_RUNNING if playing else 0),
+            "safety_status_bits": self.safety_bits,
+            "actual_execution_time": 0.05, "speed_scaling": 1.0, "target_speed_fraction": 1.0,
+            "actual_momentum": 0.0, "actual_main_voltage": 48.0, "actual_robot_voltage": 48.0 if powered else 0.0,
+            "actual_robot_current": 0.5 if powered else 0.0,
+            "actual_tool_accelerometer": [0.0, 0.0, 9.81], "payload": 0.0, "payload_cog": [0.0, 0.0, 0.0],
+            "payload_inertia": [0.0] * 6,
+            "elbow_position": list(T_base_flange[:3, 3] * 0.5), "elbow_velocity": [0.0, 0.0, 0.0],
+        }
+        for i in range(48):
+            out[f"output_int_register_{i}"] = self.out_int[i]
+            out[f"output_double_register_{i}"] = self.out_double[i]
+        self.outputs = out
+
+    # ---- reports --------------------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        with self.lock:
+            return {
+                "t": self.now(), "robot_mode": self.robot_mode_name(), "safety_mode": self.safety_mode_name(),
+                "runtime_state": "playing" if self.runtime_state == RUNTIME_PLAYING else "stopped",
+                "program": self.program_name, "remote_control": self.remote_control,
+                "q": list(self.q), "tcp_pose": list(self.pose),
+                "tcp_offset": list(matrix_to_pose_vector(self.arm.T_flange_tcp)),
+                "moving": self.motion is not None and self.motion.end_t is None,
+                "kinematics": self.arm.source, "pending_faults": len(self.faults),
+            }

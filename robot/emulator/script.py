@@ -1,0 +1,81 @@
+"""Reading the URScript programs the ``ur_rtde`` control interface uploads on port 30003.
+
+The emulator does not interpret URScript; it reads the parts the client changes: the register offset
+(``global reg_offset_int = N``) and the move path injected after ``# inject move path``
+(``signal_async_progress(i)`` and ``movel(p[...], a=, v=, r=)`` / ``movej([...], ...)`` lines).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from robot.emulator.motion import Target
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_REG_OFFSET = re.compile(r"global\s+reg_offset_int\s*=\s*(\d+)")
+_MOVE = re.compile(r"^\s*move([lj])\s*\(\s*(p?)\[([^\]]*)\]\s*(.*)\)\s*$")
+_ARG = re.compile(r"\b([avr])\s*=\s*(" + _NUMBER + r")")
+_PROGRAM_NAME = re.compile(r"^\s*def\s+(\w+)\s*\(\s*\)\s*:", re.MULTILINE)
+
+
+class ScriptError(ValueError):
+    """An uploaded program cannot be read."""
+
+
+@dataclass
+class Program:
+    """What the emulator needs from an uploaded program."""
+
+    name: str
+    reg_offset_int: int = 0
+    path: list[Target] = field(default_factory=list)
+    size_bytes: int = 0
+
+
+def parse_program(text: str) -> Program:
+    """Read name, register offset and injected move path of a ``def name(): ... end`` program."""
+    m = _PROGRAM_NAME.search(text)
+    if not m:
+        raise ScriptError("program has no 'def name():' line")
+    program = Program(name=m.group(1), size_bytes=len(text.encode()))
+    m = _REG_OFFSET.search(text)
+    if m:
+        program.reg_offset_int = int(m.group(1))
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.strip() == "# inject move path":
+            program.path = _parse_path(lines[i + 1 :])
+            break
+    return program
+
+
+def _parse_path(lines: list[str]) -> list[Target]:
+    """Targets from the lines after the injection marker, up to the first line that is not part of it."""
+    targets: list[Target] = []
+    for line in lines:
+        stripped = line.strip()
+        if not stripped or stripped.startswith("signal_async_progress") or stripped.startswith("#"):
+            continue
+        m = _MOVE.match(stripped)
+        if not m:
+            break
+        kind, is_pose, values, rest = m.groups()
+        numbers = [float(v) for v in re.findall(_NUMBER, values)]
+        if len(numbers) != 6:
+            raise ScriptError(f"move target needs 6 numbers, got {len(numbers)} in {stripped!r}")
+        if kind == "l" and not is_pose:
+            raise ScriptError(f"movel to joint positions is not supported: {stripped!r}")
+        if kind == "j" and is_pose:
+            raise ScriptError(f"movej to a pose needs inverse kinematics, not supported: {stripped!r}")
+        args = {k: float(v) for k, v in _ARG.findall(rest)}
+        targets.append(
+            Target(
+                kind=kind,
+                pose=tuple(numbers),
+                speed=args.get("v", 0.25 if kind == "l" else 1.05),
+                accel=args.get("a", 1.2 if kind == "l" else 1.4),
+                blend_m=args.get("r", 0.0),
+            )
+        )
+    return targets
