@@ -19,9 +19,13 @@ class RobotConfig:
     connect_timeout_s: float = 5.0
     #: TCP in the flange frame, UR pose vector (m, rad): the tool's tip.
     tcp_offset: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.15, 0.0, 0.0, 0.0)
-    #: Joint positions (rad) the simulated robot starts at.
-    sim_start_joints: tuple[float, float, float, float, float, float] = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
+    #: Joint positions (rad) the simulated robot starts at. The default puts a UR5e's TCP (0.15 m along the
+    #: flange z) 0.30 m above the table at base (0.45, 0.0), pointing straight down, elbow up.
+    sim_start_joints: tuple[float, float, float, float, float, float] = (
+        2.8409, -1.7140, 1.7997, -1.6564, -1.5708, -1.8715)
     sim_rate_hz: float = 500.0
+    #: Pace the simulation at wall-clock speed (False: as fast as it computes).
+    sim_real_time: bool = False
     final_pose_tolerance_m: float = 0.002
 
     def __post_init__(self) -> None:
