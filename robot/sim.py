@@ -1,0 +1,365 @@
+"""``sim`` backend: a kinematic UR arm that executes path segments like ``moveL`` at ``sim_rate_hz``.
+
+Each segment runs a trapezoidal speed profile (its ``speed_mps`` and ``accel_mps2``) along the polyline from
+the current TCP pose through its waypoints. Blending is approximated: a segment with ``blend_m > 0`` keeps
+its speed through the corners and passes exactly through every waypoint (a real controller cuts each
+corner by up to the blend radius); with ``blend_m == 0`` it stops at every waypoint. Orientation turns
+about a constant axis between waypoints; a piece of the path counts as ``max(distance, angle *
+ROT_EQUIV_M)`` long, so a pure re-orientation also takes time. Joints follow by IK seeded from the
+previous step; a segment whose joint speeds would exceed the model's limits is slowed down as a whole
+until they fit. The executed TCP and joint trajectory is recorded in :attr:`SimRobot.trajectory`.
+
+Time runs as fast as it computes unless ``real_time`` (or ``RobotConfig.sim_real_time``) is set. Faults
+can be injected for tests and rehearsals (:meth:`SimRobot.inject_protective_stop`,
+:meth:`SimRobot.inject_connection_loss`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from deftrack.transforms import check_transform, make_transform, matrix_to_rotvec, rotvec_to_matrix
+from robot.base import ConnectionLost, MoveResult, PathSegment, ProtectiveStop, Robot, RobotError, RobotState
+from robot.config import RobotConfig
+from robot.factory import tcp_transform
+from robot.kinematics import URKinematics
+
+#: A rotation of 1 rad counts like this many metres of travel when timing a move.
+ROT_EQUIV_M = 0.1
+#: One IK step larger than this (rad) is a branch switch at a singularity, not motion.
+_MAX_IK_STEP_RAD = 0.5
+#: Margin below the joint speed limits when a segment is slowed down.
+_SPEED_MARGIN = 0.98
+_MAX_SLOWDOWNS = 8
+
+
+@dataclass
+class SimTrajectory:
+    """What the simulated arm did: samples at ``sim_rate_hz`` (the last of each move may be closer).
+
+    t_s        : (K,) simulated time, seconds since connect().
+    q          : (K, 6) joint positions, rad.
+    T_base_tcp : (K, 4, 4) TCP poses, base frame, metres.
+    """
+
+    t_s: np.ndarray
+    q: np.ndarray
+    T_base_tcp: np.ndarray
+
+    @property
+    def xyz_m(self) -> np.ndarray:
+        """(K, 3) TCP positions, base frame."""
+        return self.T_base_tcp[:, :3, 3]
+
+
+class _Polyline:
+    """Poses T_0..T_n joined by straight moves, parameterised by 'length' s (m, rotation at ROT_EQUIV_M)."""
+
+    def __init__(self, nodes: list[np.ndarray]) -> None:
+        self.nodes = nodes
+        self.rotvecs = [matrix_to_rotvec(a[:3, :3].T @ b[:3, :3]) for a, b in zip(nodes[:-1], nodes[1:], strict=True)]
+        lengths = [max(float(np.linalg.norm(b[:3, 3] - a[:3, 3])), float(np.linalg.norm(w)) * ROT_EQUIV_M)
+                   for a, b, w in zip(nodes[:-1], nodes[1:], self.rotvecs, strict=True)]
+        self.s_nodes = np.concatenate([[0.0], np.cumsum(lengths)])
+        self.length = float(self.s_nodes[-1])
+
+    def pose(self, s: float) -> np.ndarray:
+        j = int(np.clip(np.searchsorted(self.s_nodes, s, side="right") - 1, 0, len(self.nodes) - 2))
+        span = self.s_nodes[j + 1] - self.s_nodes[j]
+        u = 1.0 if span <= 0 else float(np.clip((s - self.s_nodes[j]) / span, 0.0, 1.0))
+        a, b = self.nodes[j], self.nodes[j + 1]
+        return make_transform(a[:3, :3] @ rotvec_to_matrix(u * self.rotvecs[j]), (1 - u) * a[:3, 3] + u * b[:3, 3])
+
+
+def trapezoid_times(length_m: float, speed_mps: float, accel_mps2: float, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times (K,) and arc positions (K,) of a rest-to-rest trapezoidal (or triangular) profile,
+    every ``dt_s`` plus the exact end; the first sample is after t = 0."""
+    if length_m <= 0:
+        return np.zeros(0), np.zeros(0)
+    v, a = speed_mps, accel_mps2
+    if length_m < v * v / a:
+        v = math.sqrt(length_m * a)
+    t_acc = v / a
+    t_cruise = (length_m - v * t_acc) / v
+    total = 2 * t_acc + t_cruise
+    t = np.arange(1, math.ceil(total / dt_s - 1e-9) + 1) * dt_s
+    t[-1] = total
+    s = np.where(
+        t < t_acc, 0.5 * a * t**2,
+        np.where(t < t_acc + t_cruise, 0.5 * a * t_acc**2 + v * (t - t_acc),
+                 length_m - 0.5 * a * np.maximum(total - t, 0.0) ** 2))
+    s[-1] = length_m
+    return t, s
+
+
+class _PlanError(Exception):
+    pass
+
+
+@dataclass
+class _Motion:
+    """One trapezoid along a polyline, pre-computed: times (K,), arc positions (K,), joints (K, 6)."""
+
+    line: _Polyline
+    accel_mps2: float
+    t_s: np.ndarray
+    s_m: np.ndarray
+    q: np.ndarray
+    speed_scale: float
+
+
+class SimRobot(Robot):
+    """Kinematic simulation of the configured UR model, starting at ``config.sim_start_joints``."""
+
+    def __init__(self, config: RobotConfig, real_time: bool | None = None) -> None:
+        self.config = config
+        self.real_time = config.sim_real_time if real_time is None else real_time
+        self.kin = URKinematics(config.model, tcp_transform(config))
+        self.dt_s = 1.0 / config.sim_rate_hz
+        self._q = np.array(config.sim_start_joints, dtype=float)
+        if not self.kin.within_limits(self._q):
+            raise ValueError(f"robot.sim_start_joints {list(config.sim_start_joints)} are outside the joint limits")
+        self._t_s = 0.0
+        self._connected = False
+        self._lost = False
+        self._safety_mode = "normal"
+        self._moving = False
+        self._stop_request = threading.Event()
+        self._lock = threading.Lock()
+        self._faults: list[tuple[str, float]] = []
+        self._rec_t: list[float] = []
+        self._rec_q: list[np.ndarray] = []
+        self._rec_T: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------------- connection and state
+    def connect(self) -> None:
+        self._connected = True
+        self._lost = False
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected and not self._lost
+
+    def _require(self) -> None:
+        if self._lost:
+            raise ConnectionLost("connection to the simulated controller was lost; connect() again")
+        if not self._connected:
+            raise RobotError("simulated robot is not connected; call connect() first")
+
+    def state(self) -> RobotState:
+        if not self.is_connected:
+            return RobotState(connected=False, robot_mode="disconnected", safety_mode=self._safety_mode)
+        return RobotState(connected=True, robot_mode="running", safety_mode=self._safety_mode,
+                          program_running=self._moving, moving=self._moving)
+
+    def set_tcp(self, T_flange_tcp: np.ndarray) -> None:
+        self._require()
+        self.kin.set_tcp(check_transform(T_flange_tcp, "T_flange_tcp"))
+
+    def get_tcp_pose(self) -> np.ndarray:
+        self._require()
+        with self._lock:
+            return self.kin.fk_tcp(self._q)
+
+    def get_joints(self) -> np.ndarray:
+        self._require()
+        with self._lock:
+            return self._q.copy()
+
+    def stop(self) -> None:
+        """Ask a running :meth:`move_path` (in any thread) to decelerate and stop; no-op when idle."""
+        if self._moving:
+            self._stop_request.set()
+
+    # ------------------------------------------------------------------------- faults
+    def inject_protective_stop(self, at_s: float) -> None:
+        """Trip a protective stop ``at_s`` seconds into the next :meth:`move_path`."""
+        self._faults.append(("protective_stop", float(at_s)))
+
+    def inject_connection_loss(self, at_s: float) -> None:
+        """Drop the connection ``at_s`` seconds into the next :meth:`move_path`."""
+        self._faults.append(("connection_loss", float(at_s)))
+
+    def unlock_protective_stop(self) -> None:
+        """Clear a protective stop (the operator's 'unlock' on the pendant)."""
+        self._require()
+        self._safety_mode = "normal"
+
+    # ------------------------------------------------------------------------- recording
+    @property
+    def trajectory(self) -> SimTrajectory:
+        """Everything executed since connect() / :meth:`clear_trajectory`."""
+        if not self._rec_t:
+            return SimTrajectory(np.zeros(0), np.zeros((0, 6)), np.zeros((0, 4, 4)))
+        return SimTrajectory(np.array(self._rec_t), np.array(self._rec_q), np.array(self._rec_T))
+
+    def clear_trajectory(self) -> None:
+        self._rec_t, self._rec_q, self._rec_T = [], [], []
+
+    def _record(self, q: np.ndarray) -> None:
+        with self._lock:
+            self._q = q
+        self._rec_t.append(self._t_s)
+        self._rec_q.append(q.copy())
+        self._rec_T.append(self.kin.fk_tcp(q))
+
+    # ------------------------------------------------------------------------- planning
+    def _ik_step(self, T: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
+        q = self.kin.ik_near(T, q_prev, max_step_rad=_MAX_IK_STEP_RAD)
+        if q is None:
+            q = self.kin.ik(T, q_prev)
+            if q is None:
+                p = T[:3, 3]
+                raise _PlanError(f"pose at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of reach")
+            step = float(np.max(np.abs(q - q_prev)))
+            if step > _MAX_IK_STEP_RAD:
+                raise _PlanError(f"joints would jump {step:.2f} rad at ({T[0, 3]:.3f}, {T[1, 3]:.3f}, "
+                                 f"{T[2, 3]:.3f}) m: the move passes through a singularity")
+        return q
+
+    def _plan_motion(self, line: _Polyline, speed: float, accel: float, q0: np.ndarray) -> _Motion:
+        """Joints along one trapezoid; slowed down until every joint speed is within its limit."""
+        scale = 1.0
+        for _ in range(_MAX_SLOWDOWNS):
+            t, s = trapezoid_times(line.length, speed * scale, accel * scale * scale, self.dt_s)
+            q = np.empty((len(t), 6))
+            q_prev = q0
+            for k in range(len(t)):
+                q_prev = q[k] = self._ik_step(line.pose(s[k]), q_prev)
+            dts = np.diff(np.concatenate([[0.0], t]))
+            qd = np.abs(np.diff(np.vstack([q0, q]), axis=0)) / dts[:, None]
+            ratio = float((qd / self.kin.qd_max).max()) if len(t) else 0.0
+            if ratio <= 1.0:
+                return _Motion(line, accel * scale * scale, t, s, q, scale)
+            scale *= _SPEED_MARGIN / ratio
+        raise _PlanError(f"joint speed limits cannot be met even at {scale:.3f} x the commanded speed")
+
+    def _motions(self, seg: PathSegment, T_start: np.ndarray, q_start: np.ndarray) -> list[_Motion]:
+        if seg.speed_mps <= 0 or seg.accel_mps2 <= 0:
+            raise _PlanError(f"speed_mps and accel_mps2 must be > 0, got {seg.speed_mps}, {seg.accel_mps2}")
+        nodes = [T_start] + [check_transform(T, f"segment {seg.name!r} waypoint") for T in seg.waypoints]
+        groups = [nodes] if seg.blend_m > 0 else [[a, b] for a, b in zip(nodes[:-1], nodes[1:], strict=True)]
+        motions, q = [], q_start
+        for g in groups:
+            m = self._plan_motion(_Polyline(g), seg.speed_mps, seg.accel_mps2, q)
+            motions.append(m)
+            if len(m.q):
+                q = m.q[-1]
+        return motions
+
+    # ------------------------------------------------------------------------- execution
+    def _decelerate(self, m: _Motion, k: int, q: np.ndarray) -> None:
+        """From sample k of motion m, brake at the motion's acceleration along the same path."""
+        s0 = m.s_m[k]
+        v = (m.s_m[k] - (m.s_m[k - 1] if k > 0 else 0.0)) / self.dt_s
+        t = 0.0
+        while v > 1e-9:
+            t += self.dt_s
+            v_new = max(0.0, v - m.accel_mps2 * self.dt_s)
+            s0 = min(m.line.length, s0 + 0.5 * (v + v_new) * self.dt_s)
+            v = v_new
+            try:
+                q = self._ik_step(m.line.pose(s0), q)
+            except _PlanError:
+                break
+            self._advance(q)
+
+    def _advance(self, q: np.ndarray) -> None:
+        self._t_s += self.dt_s
+        self._record(q)
+        if self.real_time:
+            lag = self._wall_start + (self._t_s - self._t_start) - time.monotonic()
+            if lag > 0:
+                time.sleep(lag)
+
+    def _fault_due(self) -> str | None:
+        elapsed = self._t_s - self._t_start
+        for i, (kind, at_s) in enumerate(self._faults):
+            if elapsed >= at_s:
+                del self._faults[i]
+                return kind
+        return None
+
+    def _run_motion(self, m: _Motion) -> tuple[str | None, int]:
+        """Execute one planned motion; returns (why it stopped or None, waypoints reached)."""
+        reached = 0
+        k = 0
+        try:
+            for k in range(len(m.t_s)):
+                fault = self._fault_due()
+                when = f"t={self._t_s - self._t_start:.2f} s"
+                if fault == "protective_stop":
+                    # A protective stop brakes within a few milliseconds: the arm holds where it is.
+                    self._safety_mode = "protective_stop"
+                    return f"protective stop at {when}", reached
+                if fault == "connection_loss":
+                    self._lost = True
+                    return f"connection lost at {when}", reached
+                if self._stop_request.is_set():
+                    if k > 0:
+                        self._decelerate(m, k - 1, self._q.copy())
+                    return f"stopped by stop() at {when}", reached
+                self._advance(m.q[k])
+                while reached + 1 < len(m.line.s_nodes) and m.s_m[k] >= m.line.s_nodes[reached + 1] - 1e-12:
+                    reached += 1
+        except KeyboardInterrupt:
+            if k > 0:
+                self._decelerate(m, k - 1, self._q.copy())
+            raise
+        return None, reached
+
+    def move_path(self, segments: list[PathSegment]) -> MoveResult:
+        """Run the segments in order. Returns, never raises, for a fault or stop during the motion;
+        raises :class:`ProtectiveStop` when asked to move while a protective stop is active and
+        :class:`ConnectionLost` after the connection dropped. On Ctrl-C the arm is braked, then the
+        KeyboardInterrupt propagates. ``waypoints_done`` counts the waypoints reached, over all segments."""
+        self._require()
+        if self._safety_mode != "normal":
+            raise ProtectiveStop(f"simulated robot is in {self._safety_mode}; unlock it before moving")
+        self._stop_request.clear()
+        self._t_start = self._t_s
+        self._wall_start = time.monotonic()
+        if not self._rec_t:
+            self._record(self._q.copy())
+        self._moving = True
+        done = 0
+        scales: list[float] = []
+        try:
+            for seg in segments:
+                if not seg.waypoints:
+                    continue
+                q0 = self._q.copy()
+                try:
+                    motions = self._motions(seg, self.kin.fk_tcp(q0), q0)
+                except _PlanError as exc:
+                    return self._result(False, True, f"segment {seg.name!r}: {exc}", done, scales)
+                for m in motions:
+                    scales.append(m.speed_scale)
+                    why, reached = self._run_motion(m)
+                    done += reached
+                    if why is not None:
+                        return self._result(False, True, why, done, scales)
+            final = self.kin.fk_tcp(self._q)
+            target = segments[-1].waypoints[-1] if segments and segments[-1].waypoints else final
+            err = float(np.linalg.norm(final[:3, 3] - target[:3, 3]))
+            if err > self.config.final_pose_tolerance_m:
+                return self._result(False, False, f"final pose {err * 1000:.2f} mm from the last waypoint",
+                                    done, scales)
+            return self._result(True, False, "", done, scales)
+        finally:
+            self._moving = False
+            self._stop_request.clear()
+
+    def _result(self, ok: bool, stopped: bool, reason: str, done: int, scales: list[float]) -> MoveResult:
+        return MoveResult(
+            ok=ok, stopped=stopped, reason=reason, final_T_base_tcp=self.kin.fk_tcp(self._q), waypoints_done=done,
+            duration_s=self._t_s - self._t_start, extra={"speed_scale": scales},
+        )
