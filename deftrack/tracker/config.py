@@ -47,6 +47,14 @@ class TrackerConfig:
     smoothing_alpha: float = 0.5
     appear_frames: int = 2
     disappear_frames: int = 3
+    #: ``surface`` mode: a pixel belongs to the fitted top surface within this distance (metres).
+    surface_inlier_m: float = 0.0015
+    #: RANSAC samples (3-point planes) for the surface fit.
+    surface_iterations: int = 64
+    #: A line needs at least this many supporting scan-line maxima.
+    min_line_points: int = 10
+    #: Temporal smoothing restarts when the line moves more than this between frames (pixels).
+    max_jump_px: float = 8.0
 
     def __post_init__(self) -> None:
         if self.bandwidth_px < 0:
@@ -63,3 +71,11 @@ class TrackerConfig:
             raise ValueError(f"smoothing_alpha must be in (0, 1], got {self.smoothing_alpha}")
         if self.appear_frames < 1 or self.disappear_frames < 1:
             raise ValueError("appear_frames and disappear_frames must be >= 1")
+        if not 0.0 < self.surface_inlier_m < 0.05:
+            raise ValueError(f"surface_inlier_m must be in (0, 0.05) m, got {self.surface_inlier_m}")
+        if self.surface_iterations < 1:
+            raise ValueError(f"surface_iterations must be >= 1, got {self.surface_iterations}")
+        if self.min_line_points < 3:
+            raise ValueError(f"min_line_points must be >= 3, got {self.min_line_points}")
+        if self.max_jump_px <= 0:
+            raise ValueError(f"max_jump_px must be > 0, got {self.max_jump_px}")

@@ -1,0 +1,107 @@
+"""Algorithm 1: find the white object and its area of interest (AOI).
+
+Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated copy
+(about 320 px wide), clean it with morphology, take the connected components above ``min_area_px``,
+pick the target, then redo the threshold at full resolution inside the target's box only. The AOI mask
+is the target's outline with its holes filled (a shaded groove must not cut the object apart), eroded by
+``edge_erode_px`` to drop flying pixels at the outline, and restricted to pixels with valid depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from deftrack.tracker.config import DetectionConfig
+
+#: Width of the decimated image the coarse detection runs on (pixels).
+COARSE_WIDTH_PX = 320
+
+
+@dataclass
+class Detection:
+    """The target object in one frame.
+
+    bbox_px   : (x, y, w, h) AOI bounding box in full-resolution colour pixels.
+    aoi_mask  : (h, w) bool, the AOI inside ``bbox_px``: object pixels with valid depth.
+    depth     : (h, w) uint16 raw depth inside ``bbox_px`` (a view into the frame).
+    """
+
+    bbox_px: tuple[int, int, int, int]
+    aoi_mask: np.ndarray
+    depth: np.ndarray
+
+    @property
+    def origin_px(self) -> tuple[int, int]:
+        return self.bbox_px[0], self.bbox_px[1]
+
+
+def _kernel(size_px: int) -> np.ndarray | None:
+    if size_px <= 1:
+        return None
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size_px, size_px))
+
+
+def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int) -> np.ndarray:
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    mask = cv2.inRange(hsv, cfg.hsv_low, cfg.hsv_high)
+    k = _kernel(kernel_px)
+    if k is not None:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+    return mask
+
+
+def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig) -> Detection | str:
+    """The target white object of one frame, or a one-line reason why there is none.
+
+    color_rgb : (H, W, 3) uint8 RGB; depth: (H, W) uint16 registered to it (0 = no data).
+    """
+    H, W = depth.shape
+    step = max(1, W // COARSE_WIDTH_PX)
+    small = np.ascontiguousarray(color_rgb[::step, ::step])
+    coarse = _white_mask(small, cfg, max(1, round(cfg.morph_kernel_px / step)))
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(coarse, connectivity=8)
+    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.int64) * step * step
+    ok = np.flatnonzero(areas >= cfg.min_area_px) + 1
+    if ok.size == 0:
+        biggest = int(areas.max()) if areas.size else 0
+        return f"no white object of at least {cfg.min_area_px} px (largest {biggest} px)"
+    if cfg.target == "center":
+        c = centroids[ok] * step - np.array([(W - 1) / 2.0, (H - 1) / 2.0])
+        target = int(ok[np.argmin((c * c).sum(axis=1))])
+    else:
+        target = int(ok[np.argmax(areas[ok - 1])])
+
+    x, y, w, h = (int(v) for v in stats[target, :4])
+    pad = step + cfg.morph_kernel_px
+    x0, y0 = max(0, x * step - pad), max(0, y * step - pad)
+    x1, y1 = min(W, (x + w) * step + pad), min(H, (y + h) * step + pad)
+    fine = _white_mask(color_rgb[y0:y1, x0:x1], cfg, cfg.morph_kernel_px)
+    nf, flabels = cv2.connectedComponents(fine, connectivity=8)
+    if nf <= 1:
+        return "the white object vanished at full resolution"
+    # The full-resolution component that overlaps the coarse target most is the target.
+    ys = np.arange(y0, y1) // step
+    xs = np.arange(x0, x1) // step
+    coarse_target = labels[np.minimum(ys, labels.shape[0] - 1)][:, np.minimum(xs, labels.shape[1] - 1)] == target
+    votes = np.bincount(flabels[coarse_target], minlength=nf)
+    votes[0] = 0
+    obj = (flabels == int(np.argmax(votes))).astype(np.uint8)
+
+    contours, _ = cv2.findContours(obj, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    filled = np.zeros_like(obj)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    bx, by, bw, bh = cv2.boundingRect(filled)
+    filled = filled[by:by + bh, bx:bx + bw]
+    k = _kernel(2 * cfg.edge_erode_px + 1)
+    if k is not None:
+        filled = cv2.erode(filled, k)
+    X0, Y0 = x0 + bx, y0 + by
+    d = depth[Y0:Y0 + bh, X0:X0 + bw]
+    aoi = filled.astype(bool) & (d > 0)
+    if int(np.count_nonzero(aoi)) < 3:
+        return "the white object has no valid depth"
+    return Detection((int(X0), int(Y0), int(bw), int(bh)), aoi, d)

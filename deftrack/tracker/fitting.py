@@ -1,0 +1,257 @@
+"""From a deformation map to a line or curve: per-scan-line maxima, RANSAC line, curve selection.
+
+Scan-line rule ("auto"): find the groove maxima along rows and along columns and keep the direction
+with more of them, i.e. the one that crosses the groove on more scan lines: rows when the groove is
+within about 45 degrees of the image's vertical, columns otherwise. ``scan`` in the config can force
+either. Each scan line gives at most one maximum (sub-pixel: the centroid of the part of its peak above
+half the peak's height), and only where the line rises again on both sides (a groove, not a wall).
+
+Fitting works in scan coordinates: ``t`` = the scan line's index (row v, or column u), ``s`` = the
+position of the maximum along it. The errors of a maximum are along its scan line, so fitting
+``s = p(t)`` is the right least-squares problem, and every scan line the fit spans gets a point.
+
+1. RANSAC on pairs of maxima: the line with most maxima within ``ransac_threshold_px``; then least
+   squares on its inliers, twice.
+2. Curve (``curve="auto"``/"polynomial"): polynomials of degree 2..``max_poly_degree``, each grown
+   from the line's inliers by re-fitting on the points within the threshold. The degree is chosen by
+   a robust BIC: ``sum(min(r^2, thr^2)) / sigma^2 + (degree + 1) * ln(n)`` over all maxima, with
+   ``sigma`` the inlier residual scale of the most flexible fit (at least 0.5 px); a curve must also
+   deviate from the straight line by at least 1 px somewhere along the span.
+   ``curve="spline"`` fits a smoothing spline (GCV) to the inliers of that best polynomial instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from deftrack.tracker.config import TrackerConfig
+
+#: Residual scale floor for the curve criterion (sub-pixel maxima wobble by about this much), and the
+#: least deviation from the straight line, over the span, for a curve to count as one.
+_SIGMA_FLOOR_PX = 0.5
+_MIN_SAGITTA_PX = 1.0
+
+
+@dataclass
+class ScanMaxima:
+    """Per-scan-line deepest points of the deformation map, in full-image pixels.
+
+    scan : "rows" (t = v, s = u) or "columns" (t = u, s = v).
+    t, s : (K,) float; value_m: (K,) smoothed deformation at each maximum, metres.
+    n_lines: scan lines that had any valid AOI pixel.
+    """
+
+    scan: str
+    t: np.ndarray
+    s: np.ndarray
+    value_m: np.ndarray
+    n_lines: int
+
+    def uv(self) -> np.ndarray:
+        """(K, 2) (u, v) pixel coordinates."""
+        return np.column_stack([self.s, self.t] if self.scan == "rows" else [self.t, self.s])
+
+
+@dataclass
+class LineModel:
+    """A fitted line/curve sampled once per scan line: ``s[i]`` at integer scan index ``t[i]`` (pixels)."""
+
+    scan: str
+    t: np.ndarray
+    s: np.ndarray
+    shape: str
+    degree: int
+    inliers: np.ndarray
+    rms_px: float
+    curve: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def uv(self) -> np.ndarray:
+        return np.column_stack([self.s, self.t] if self.scan == "rows" else [self.t, self.s])
+
+
+def extend_along(model: LineModel, defo: np.ndarray, origin_px: tuple[int, int], floor_m: float) -> LineModel:
+    """Follow the fitted curve beyond its supporting maxima while the deformation under it stays deeper
+    than ``floor_m`` inside the AOI: where the groove runs out through the object's side, the last
+    scan lines have no surface on one side and give no maximum, but the groove is still there."""
+    if model.curve is None:
+        return model
+    x0, y0 = origin_px
+    h, w = defo.shape
+    t0, n_t, s0, n_s = (y0, h, x0, w) if model.scan == "rows" else (x0, w, y0, h)
+    t_all = np.arange(t0, t0 + n_t, dtype=np.float64)
+    s_all = model.curve(t_all)
+    si = np.rint(s_all).astype(np.int64) - s0
+    inside = (si >= 0) & (si < n_s)
+    ti = np.arange(n_t)
+    vals = np.full(n_t, -1.0)
+    if model.scan == "rows":
+        vals[inside] = defo[ti[inside], si[inside]]
+    else:
+        vals[inside] = defo[si[inside], ti[inside]]
+    ok = vals >= floor_m
+    lo = int(model.t[0] - t0)
+    hi = int(model.t[-1] - t0)
+    while lo > 0 and ok[lo - 1]:
+        lo -= 1
+    while hi < n_t - 1 and ok[hi + 1]:
+        hi += 1
+    if lo == int(model.t[0] - t0) and hi == int(model.t[-1] - t0):
+        return model
+    ts = t_all[lo:hi + 1]
+    return LineModel(model.scan, ts, s_all[lo:hi + 1], model.shape, model.degree, model.inliers, model.rms_px,
+                     model.curve)
+
+
+def scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m: float,
+                half_window_px: int) -> ScanMaxima:
+    """Groove maxima of each scan line of ``defo`` ((h, w) float32, -1 = invalid), full-image pixels.
+
+    A scan line contributes its deepest point among the positions that have surface-level pixels
+    (shallower than ``floor_m``) on *both* sides within the object: a groove, and not the object's
+    side wall seen at the AOI's edge (which only falls away).
+    """
+    d = defo if scan == "rows" else defo.T
+    valid = d > -1.0
+    n_lines = int(np.count_nonzero(valid.any(axis=1)))
+    low = valid & (d < floor_m)
+    interior = np.zeros_like(low)
+    interior[:, 1:] = np.logical_or.accumulate(low, axis=1)[:, :-1]
+    interior[:, :-1] &= np.logical_or.accumulate(low[:, ::-1], axis=1)[:, ::-1][:, 1:]
+    interior[:, -1] = False
+    dd = np.where(interior, d, np.float32(-1.0))
+    idx = dd.argmax(axis=1)
+    lines = np.arange(d.shape[0])
+    peak = dd[lines, idx]
+    keep = peak >= floor_m
+    lines, idx, peak = lines[keep], idx[keep], peak[keep]
+    k = half_window_px
+    offs = np.arange(-k, k + 1)
+    win = np.clip(idx[:, None] + offs[None, :], 0, d.shape[1] - 1)
+    vals = d[lines[:, None], win]
+    wts = np.maximum(vals - 0.5 * peak[:, None], 0.0)
+    sub = (wts * win).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12)
+    x0, y0 = origin_px
+    t0, s0 = (y0, x0) if scan == "rows" else (x0, y0)
+    return ScanMaxima(scan, lines.astype(np.float64) + t0, sub.astype(np.float64) + s0,
+                      peak.astype(np.float64), n_lines)
+
+
+def best_scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m: float,
+                     half_window_px: int) -> ScanMaxima:
+    """``scan_maxima`` along ``scan``; for "auto" along rows and columns, keeping the direction that
+    crosses the groove on more scan lines (rows on a tie)."""
+    if scan in ("rows", "columns"):
+        return scan_maxima(defo, origin_px, scan, floor_m, half_window_px)
+    by_rows = scan_maxima(defo, origin_px, "rows", floor_m, half_window_px)
+    by_cols = scan_maxima(defo, origin_px, "columns", floor_m, half_window_px)
+    return by_cols if by_cols.t.size > by_rows.t.size else by_rows
+
+
+def _ransac_line(t: np.ndarray, s: np.ndarray, iterations: int, thr: float,
+                 rng: np.random.Generator) -> np.ndarray | None:
+    """Inlier mask of the best line ``s = a t + b`` by RANSAC then least squares."""
+    n = t.size
+    i = rng.integers(0, n, iterations)
+    j = rng.integers(0, n, iterations)
+    dt = t[j] - t[i]
+    ok = dt != 0
+    if not ok.any():
+        return None
+    i, j, dt = i[ok], j[ok], dt[ok]
+    a = (s[j] - s[i]) / dt
+    b = s[i] - a * t[i]
+    res = np.abs(s[None, :] - (a[:, None] * t[None, :] + b[:, None]))
+    score = (res < thr).sum(axis=1) - 1e-3 * np.minimum(res, thr).sum(axis=1) / thr
+    inl = res[int(np.argmax(score))] < thr
+    for _ in range(2):
+        if inl.sum() < 2:
+            return None
+        coef = np.polyfit(t[inl], s[inl], 1)
+        inl = np.abs(np.polyval(coef, t) - s) < thr
+    return inl
+
+
+def _grow_poly(t: np.ndarray, s: np.ndarray, start: np.ndarray, degree: int,
+               thr: float) -> tuple[np.ndarray, np.ndarray]:
+    inl = start
+    coef = np.polyfit(t[inl], s[inl], degree)
+    for _ in range(3):
+        new = np.abs(np.polyval(coef, t) - s) < thr
+        if new.sum() <= degree + 1:
+            break
+        coef = np.polyfit(t[new], s[new], degree)
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    inl = np.abs(np.polyval(coef, t) - s) < thr
+    return coef, inl
+
+
+def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -> LineModel | str:
+    """The line or curve through the maxima, or a one-line reason why there is none."""
+    t, s = maxima.t, maxima.s
+    if t.size < cfg.min_line_points:
+        return f"only {t.size} scan lines reach half of min_deformation_m (need {cfg.min_line_points})"
+    thr = cfg.ransac_threshold_px
+    inl = _ransac_line(t, s, cfg.ransac_iterations, thr, rng)
+    if inl is None or inl.sum() < cfg.min_line_points:
+        got = 0 if inl is None else int(inl.sum())
+        return f"no line through the deepest points ({got} of {t.size} agree, need {cfg.min_line_points})"
+    fits = {1: _grow_poly(t, s, inl, 1, thr)}
+    if cfg.curve != "never":
+        for deg in range(2, cfg.max_poly_degree + 1):
+            if fits[deg - 1][1].sum() > deg + 3:
+                fits[deg] = _grow_poly(t, s, fits[deg - 1][1], deg, thr)
+    top = max(fits)
+    r_top = np.polyval(fits[top][0], t[fits[top][1]]) - s[fits[top][1]]
+    sigma = max(float(np.std(r_top)), _SIGMA_FLOOR_PX)
+    n = t.size
+
+    def criterion(deg: int) -> float:
+        r = np.polyval(fits[deg][0], t) - s
+        return float(np.minimum(r * r, thr * thr).sum() / (sigma * sigma) + (deg + 1) * np.log(n))
+
+    degree = min(fits, key=criterion) if cfg.curve != "never" else 1
+    if degree > 1:
+        t_span = np.linspace(t[fits[degree][1]].min(), t[fits[degree][1]].max(), 50)
+        sagitta = np.abs(np.polyval(fits[degree][0], t_span) - np.polyval(fits[1][0], t_span)).max()
+        if sagitta < _MIN_SAGITTA_PX:
+            degree = 1
+    coef, inl = fits[degree]
+    if inl.sum() < cfg.min_line_points:
+        return f"no line through the deepest points ({int(inl.sum())} of {t.size} agree)"
+    t_in = t[inl]
+    ts = np.arange(np.ceil(t_in.min()), np.floor(t_in.max()) + 1.0)
+    if cfg.curve == "spline" and degree > 1 and inl.sum() > 5:
+        from scipy.interpolate import make_smoothing_spline
+
+        spline = make_smoothing_spline(t_in, s[inl])
+        t_lo, t_hi = float(t_in.min()), float(t_in.max())
+        lin = np.polyfit(t_in, s[inl], 1)
+
+        def curve(tt: np.ndarray) -> np.ndarray:
+            # A spline extrapolates wildly: continue it beyond its data with its end values' line slope.
+            inner = np.clip(tt, t_lo, t_hi)
+            return spline(inner) + lin[0] * (tt - inner)
+
+        shape = "curve"
+    else:
+        def curve(tt: np.ndarray) -> np.ndarray:
+            return np.polyval(coef, tt)
+
+        shape = "line" if degree == 1 else "curve"
+    ss = curve(ts)
+    rms = float(np.sqrt(np.mean((curve(t_in) - s[inl]) ** 2)))
+    return LineModel(maxima.scan, ts, ss, shape, degree, inl, rms, curve)
+
+
+def image_angle_deg(uv: np.ndarray) -> float:
+    """Angle of the chord of an ordered (N, 2) polyline from the image's vertical axis, degrees in
+    (-90, 90]: positive when the line leans right going down the image."""
+    d = uv[-1] - uv[0]
+    if d[1] < 0 or (d[1] == 0 and d[0] < 0):
+        d = -d
+    return float(np.degrees(np.arctan2(d[0], d[1])))

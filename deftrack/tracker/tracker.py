@@ -1,0 +1,224 @@
+"""The deformation tracker: detection, then the ``paper`` or ``surface`` method, then smoothing/events.
+
+``track_frame`` handles one frame on its own; ``Tracker`` keeps state across frames (the line's
+smoothing and the appear/disappear hysteresis). All per-pixel work happens inside the object's box.
+
+Confidence, in [0, 1]:
+- ``surface``: (share of the scan lines the line spans whose maximum supports it) x
+  min(1, median deformation along the line / (2 * min_deformation_m)).
+- ``paper``: share of the AOI rows whose maximum lies within ``bandwidth_px`` of the chosen column.
+
+Found: ``paper`` reports the aligned column whenever the AOI has depth (the paper's behaviour, also on
+an undeformed object). ``surface`` needs a line supported by at least ``min_line_points`` maxima whose
+median deformation reaches ``min_deformation_m``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from deftrack.deproject import deproject_pixels, pixel_rays
+from deftrack.frames import Intrinsics, RGBDFrame
+from deftrack.tracker.config import DetectionConfig, TrackerConfig
+from deftrack.tracker.detection import Detection, detect_object
+from deftrack.tracker.fitting import LineModel, best_scan_maxima, extend_along, fit_line, image_angle_deg
+from deftrack.tracker.paper import paper_line
+from deftrack.tracker.result import TrackResult
+from deftrack.tracker.surface import FIT_POINTS, Plane, deformation_map, fit_plane
+from deftrack.tracker.temporal import EventHysteresis, LineSmoother
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t0 = self.last = time.perf_counter()
+        self.ms: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.ms[name] = (now - self.last) * 1e3
+        self.last = now
+
+    def total(self) -> dict[str, float]:
+        self.ms["total"] = (time.perf_counter() - self.t0) * 1e3
+        return self.ms
+
+
+def _normalised_grid(intr: Intrinsics, x0: int, y0: int, w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised (undistorted) coordinates of a pixel box, as float32 arrays broadcasting to (h, w)."""
+    if not intr.has_distortion:
+        xn = ((np.arange(x0, x0 + w, dtype=np.float32) - np.float32(intr.ppx)) / np.float32(intr.fx))[None, :]
+        yn = ((np.arange(y0, y0 + h, dtype=np.float32) - np.float32(intr.ppy)) / np.float32(intr.fy))[:, None]
+        return xn, yn
+    vv, uu = np.mgrid[y0:y0 + h, x0:x0 + w]
+    rays = pixel_rays(intr, np.column_stack([uu.ravel(), vv.ravel()]))
+    return rays[:, 0].reshape(h, w).astype(np.float32), rays[:, 1].reshape(h, w).astype(np.float32)
+
+
+def _sample_along(values: np.ndarray, ok: np.ndarray) -> np.ndarray | None:
+    """Fill the entries of (N,) ``values`` where ``ok`` is False by linear interpolation along the line."""
+    if ok.all():
+        return values
+    if not ok.any():
+        return None
+    i = np.arange(values.size)
+    return np.interp(i, i[ok], values[ok])
+
+
+def _fit_surface(det: Detection, frame: RGBDFrame, cfg: TrackerConfig, rng: np.random.Generator
+                 ) -> tuple[Plane | None, np.ndarray, np.ndarray, np.ndarray]:
+    x0, y0, w, h = det.bbox_px
+    xn, yn = _normalised_grid(frame.intrinsics, x0, y0, w, h)
+    z = det.depth.astype(np.float32) * np.float32(frame.depth_scale_m)
+    n_valid = int(np.count_nonzero(det.aoi_mask))
+    step = max(1, int(np.sqrt(n_valid / FIT_POINTS)))
+    m = det.aoi_mask[::step, ::step]
+    zs = z[::step, ::step][m]
+    xs = np.broadcast_to(xn, (h, w))[::step, ::step][m]
+    ys = np.broadcast_to(yn, (h, w))[::step, ::step][m]
+    plane = fit_plane(xs.astype(np.float64), ys.astype(np.float64), zs.astype(np.float64),
+                      cfg.surface_inlier_m, cfg.surface_iterations, rng)
+    return plane, z, xn, yn
+
+
+def _paper(det: Detection, cfg: TrackerConfig) -> tuple[LineModel | None, np.ndarray, float]:
+    pl = paper_line(det.depth, det.aoi_mask, cfg.bandwidth_px)
+    x0, y0 = det.origin_px
+    if pl is None:
+        return None, np.zeros((0, 2)), 0.0
+    maxima = np.column_stack([pl.cols + x0, pl.rows + y0]).astype(np.float64)
+    t = np.arange(pl.rows.min(), pl.rows.max() + 1, dtype=np.float64) + y0
+    s = np.full(t.size, float(pl.column + x0))
+    inl = np.abs(pl.cols - pl.column) <= cfg.bandwidth_px
+    rms = float(np.sqrt(np.mean((pl.cols[inl] - pl.column) ** 2)))
+    model = LineModel("rows", t, s, "line", 1, inl, rms)
+    return model, maxima, pl.support / pl.rows.size
+
+
+def _pixels_in_box(uv: np.ndarray, det: Detection) -> tuple[np.ndarray, np.ndarray]:
+    x0, y0, w, h = det.bbox_px
+    ui = np.clip(np.rint(uv[:, 0]).astype(np.int64) - x0, 0, w - 1)
+    vi = np.clip(np.rint(uv[:, 1]).astype(np.int64) - y0, 0, h - 1)
+    return ui, vi
+
+
+def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
+         smoother: LineSmoother | None) -> TrackResult:
+    clock = _Clock()
+    res = TrackResult(frame=frame.index, stamp_s=frame.stamp_s, mode=tcfg.mode, found=False)
+    det = detect_object(frame.color_rgb, frame.depth, dcfg)
+    clock.lap("detect")
+    if isinstance(det, str):
+        res.reason = det
+        res.timings_ms = clock.total()
+        return res
+    res.aoi_px = det.bbox_px
+    rng = np.random.default_rng(0)
+    intr = frame.intrinsics
+    plane: Plane | None = None
+    defo: np.ndarray | None = None
+    median_def = 0.0
+
+    if tcfg.mode == "paper":
+        model, res.maxima_px, confidence = _paper(det, tcfg)
+        clock.lap("maxima")
+        if model is None:
+            res.reason = "no AOI row has valid depth"
+            res.timings_ms = clock.total()
+            return res
+    else:
+        plane, z, xn, yn = _fit_surface(det, frame, tcfg, rng)
+        if plane is None:
+            res.reason = "could not fit the object's surface (too few valid depth pixels)"
+            res.timings_ms = clock.total()
+            return res
+        defo = deformation_map(z, det.aoi_mask, xn, yn, plane)
+        clock.lap("surface")
+        floor = 0.5 * tcfg.min_deformation_m
+        half = 3 if intr.width < 1000 else 4
+        maxima = best_scan_maxima(defo, det.origin_px, tcfg.scan, floor, half)
+        res.maxima_px = maxima.uv()
+        clock.lap("maxima")
+        fitted = fit_line(maxima, tcfg, rng)
+        if isinstance(fitted, str):
+            deepest = float(np.median(maxima.value_m)) if maxima.value_m.size else 0.0
+            res.max_deformation_m = max(deepest, 0.0)
+            if maxima.t.size < tcfg.min_line_points:
+                fitted = (f"no deformation reaches min_deformation_m {tcfg.min_deformation_m * 1e3:.1f} mm "
+                          f"({maxima.t.size} scan lines reach half of it)")
+            res.reason = fitted
+            res.timings_ms = clock.total()
+            return res
+        model = extend_along(fitted, defo, det.origin_px, floor)
+        support = maxima.value_m[model.inliers]
+        median_def = float(np.median(support))
+        res.max_deformation_m = float(support.max())
+        if median_def < tcfg.min_deformation_m:
+            res.reason = (f"deepest deformation {median_def * 1e3:.1f} mm is below min_deformation_m "
+                          f"{tcfg.min_deformation_m * 1e3:.1f} mm")
+            res.timings_ms = clock.total()
+            return res
+        confidence = (int(fitted.inliers.sum()) / max(1, fitted.t.size)) * min(
+            1.0, median_def / (2.0 * tcfg.min_deformation_m))
+    clock.lap("fit")
+
+    if smoother is not None:
+        model = smoother.update(model)
+    uv = model.uv()
+    ui, vi = _pixels_in_box(uv, det)
+    raw = det.depth[vi, ui]
+    z_line = _sample_along(raw.astype(np.float64) * frame.depth_scale_m, raw > 0)
+    if z_line is None and plane is not None:
+        z_line = plane.intersect(pixel_rays(intr, uv))[:, 2]
+    if z_line is None:
+        res.reason = "no valid depth along the line"
+        res.timings_ms = clock.total()
+        return res
+    res.line_px = uv
+    res.depth_m = z_line
+    res.line_camera_m = deproject_pixels(intr, uv, z_line)
+    if plane is not None and defo is not None:
+        res.surface_camera_m = plane.intersect(pixel_rays(intr, uv))
+        res.normal_camera = np.tile(plane.normal_camera, (uv.shape[0], 1))
+        d_line = defo[vi, ui].astype(np.float64)
+        filled = _sample_along(d_line, d_line > -0.5)
+        res.deformation_m = filled if filled is not None else np.full(uv.shape[0], median_def)
+    res.shape = model.shape
+    res.angle_deg = image_angle_deg(uv) if uv.shape[0] >= 2 else 0.0
+    res.confidence = float(np.clip(confidence, 0.0, 1.0))
+    res.found = True
+    clock.lap("output")
+    res.timings_ms = clock.total()
+    return res
+
+
+def track_frame(frame: RGBDFrame, detection_cfg: DetectionConfig, tracker_cfg: TrackerConfig) -> TrackResult:
+    """Track one frame on its own (no smoothing, no events)."""
+    return _run(frame, detection_cfg, tracker_cfg, None)
+
+
+class Tracker:
+    """Stateful tracker: ``track(frame)`` per frame in order; ``reset()`` between recordings."""
+
+    def __init__(self, detection_cfg: DetectionConfig, tracker_cfg: TrackerConfig) -> None:
+        self.detection_cfg = detection_cfg
+        self.tracker_cfg = tracker_cfg
+        self._smoother = LineSmoother(tracker_cfg.smoothing_alpha, tracker_cfg.max_jump_px)
+        self._events = EventHysteresis(tracker_cfg.appear_frames, tracker_cfg.disappear_frames)
+
+    @property
+    def present(self) -> bool:
+        """Whether the deformation is currently considered present (after the hysteresis)."""
+        return self._events.present
+
+    def reset(self) -> None:
+        self._smoother.reset()
+        self._events.reset()
+
+    def track(self, frame: RGBDFrame) -> TrackResult:
+        result = _run(frame, self.detection_cfg, self.tracker_cfg, self._smoother)
+        result.events = self._events.update(result.found)
+        if "disappeared" in result.events:
+            self._smoother.reset()
+        return result
