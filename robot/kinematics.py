@@ -99,13 +99,15 @@ class URKinematics:
         axes, columns per joint rad/s."""
         pin = self._pin
         q = np.asarray(q, dtype=float).reshape(6)
-        J = pin.computeFrameJacobian(self.pin_model, self.pin_data, q, self.flange_frame_id,
-                                     pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        J = np.array(J)
+        J = np.array(pin.computeFrameJacobian(self.pin_model, self.pin_data, q, self.flange_frame_id,
+                                              pin.ReferenceFrame.LOCAL_WORLD_ALIGNED))
         if tcp:
-            # Shift the reference point from the flange to the TCP: v_tcp = v_flange + w x r.
-            r = self.fk(q)[:3, :3] @ self.T_flange_tcp[:3, 3]
-            J[:3] += np.cross(J[3:].T, r).T
+            # computeFrameJacobian leaves the flange placement in pin_data; shift the reference point
+            # from the flange to the TCP: v_tcp = v_flange + w x r = v_flange - [r]x w.
+            R = self.pin_data.oMf[self.flange_frame_id].rotation
+            r = R @ self.T_flange_tcp[:3, 3]
+            rx = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+            J[:3] -= rx @ J[3:]
         return J
 
     # ----------------------------------------------------------------------------------- limits
@@ -182,20 +184,17 @@ class URKinematics:
     def refine(self, T_base_tcp: np.ndarray, q: np.ndarray, iterations: int = 10,
                damping: float = 1e-6) -> np.ndarray:
         """Polish ``q`` towards ``T_base_tcp`` by damped least squares on Pinocchio's Jacobian."""
-        pin = self._pin
-        target = pin.SE3(T_base_tcp[:3, :3], T_base_tcp[:3, 3])
+        log3 = self._pin.log3
+        p_target, R_target = T_base_tcp[:3, 3], T_base_tcp[:3, :3]
         q = np.asarray(q, dtype=float).copy()
         for _ in range(iterations):
             T = self.fk_tcp(q)
-            current = pin.SE3(T[:3, :3], T[:3, 3])
             # Error in base axes at the TCP: translation difference and rotation log.
-            err = np.concatenate([target.translation - current.translation,
-                                  pin.log3(target.rotation @ current.rotation.T)])
-            if np.linalg.norm(err) < 1e-12:
+            err = np.concatenate([p_target - T[:3, 3], log3(R_target @ T[:3, :3].T)])
+            if float(err @ err) < 1e-26:
                 break
             J = self.jacobian(q)
-            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
-            q = q + dq
+            q = q + J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
         return q
 
     def pose_error(self, q: np.ndarray, T_base_tcp: np.ndarray) -> tuple[float, float]:

@@ -124,6 +124,8 @@ class SimRobot(Robot):
         self._q = np.array(config.sim_start_joints, dtype=float)
         if not self.kin.within_limits(self._q):
             raise ValueError(f"robot.sim_start_joints {list(config.sim_start_joints)} are outside the joint limits")
+        # The TCP pose is cached so other threads never touch the kinematics' shared Pinocchio data.
+        self._T_now = self.kin.fk_tcp(self._q)
         self._t_s = 0.0
         self._connected = False
         self._lost = False
@@ -162,12 +164,16 @@ class SimRobot(Robot):
 
     def set_tcp(self, T_flange_tcp: np.ndarray) -> None:
         self._require()
+        if self._moving:
+            raise RobotError("cannot change the TCP while the simulated robot is moving")
         self.kin.set_tcp(check_transform(T_flange_tcp, "T_flange_tcp"))
+        with self._lock:
+            self._T_now = self.kin.fk_tcp(self._q)
 
     def get_tcp_pose(self) -> np.ndarray:
         self._require()
         with self._lock:
-            return self.kin.fk_tcp(self._q)
+            return self._T_now.copy()
 
     def get_joints(self) -> np.ndarray:
         self._require()
@@ -205,11 +211,13 @@ class SimRobot(Robot):
         self._rec_t, self._rec_q, self._rec_T = [], [], []
 
     def _record(self, q: np.ndarray) -> None:
+        T = self.kin.fk_tcp(q)
         with self._lock:
             self._q = q
+            self._T_now = T
         self._rec_t.append(self._t_s)
         self._rec_q.append(q.copy())
-        self._rec_T.append(self.kin.fk_tcp(q))
+        self._rec_T.append(T)
 
     # ------------------------------------------------------------------------- planning
     def _ik_step(self, T: np.ndarray, q_prev: np.ndarray) -> np.ndarray:

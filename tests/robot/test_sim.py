@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import _thread
 import threading
 import time
 
@@ -161,28 +162,62 @@ def test_connection_loss_mid_path() -> None:
     robot.disconnect()
 
 
+def _stop_when_moved(robot: SimRobot, start_xyz: np.ndarray, distance_m: float, fired: list[float],
+                     action=None) -> None:
+    """Operator thread: watch the TCP and call stop() (or ``action``) once it has moved ``distance_m``."""
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        d = float(np.linalg.norm(robot.get_tcp_pose()[:3, 3] - start_xyz))
+        if d >= distance_m:
+            fired.append(d)
+            (action or robot.stop)()
+            return
+        time.sleep(0.002)
+
+
 @pytest.mark.timeout(30)
 def test_stop_from_another_thread_brakes_on_the_path() -> None:
     with SimRobot(RobotConfig(), real_time=True) as robot:
         T0 = robot.get_tcp_pose()
         wp = make_transform(T0[:3, :3], T0[:3, 3] + [0.0, 0.1, 0.0])
         seg = PathSegment([wp], speed_mps=0.05, accel_mps2=0.25)
-        timer = threading.Timer(0.5, robot.stop)
-        timer.start()
-        t0 = time.monotonic()
+        fired: list[float] = []
+        watcher = threading.Thread(target=_stop_when_moved, args=(robot, T0[:3, 3], 0.01, fired))
+        watcher.start()
         result = robot.move_path([seg])
-        wall = time.monotonic() - t0
-        timer.join()
+        watcher.join()
         tr = robot.trajectory
+    assert fired, "the watcher never saw the arm move"
     assert result.stopped and not result.ok
     assert result.reason.startswith("stopped by stop() at t=")
-    assert wall < 1.5  # the 2.2 s move was cut short
+    assert result.duration_s < 0.1 / 0.05  # the 2.2 s move was cut short
     travelled = float(np.linalg.norm(result.final_T_base_tcp[:3, 3] - T0[:3, 3]))
-    assert 0.005 < travelled < 0.05
+    # Braking from 0.05 m/s at 0.25 m/s^2 takes 5 mm, plus what the watcher's polling let through.
+    assert fired[0] + 0.004 < travelled < fired[0] + 0.015
     v, dt = _speeds(tr)
     assert v[-1] < 1e-3  # came to rest
     assert (np.abs(np.diff(v)) / dt[1:]).max() <= 0.25 * (1 + 1e-3)  # braked at the segment's deceleration
     assert _dist_to_polyline(tr.xyz_m, np.vstack([T0[:3, 3], wp[:3, 3]])).max() < 1e-6
+
+
+@pytest.mark.timeout(30)
+def test_ctrl_c_brakes_the_arm_then_propagates() -> None:
+    with SimRobot(RobotConfig(), real_time=True) as robot:
+        T0 = robot.get_tcp_pose()
+        wp = make_transform(T0[:3, :3], T0[:3, 3] + [0.0, 0.1, 0.0])
+        fired: list[float] = []
+        watcher = threading.Thread(target=_stop_when_moved,
+                                   args=(robot, T0[:3, 3], 0.01, fired, _thread.interrupt_main))
+        watcher.start()
+        with pytest.raises(KeyboardInterrupt):
+            robot.move_path([PathSegment([wp], speed_mps=0.05, accel_mps2=0.25)])
+        watcher.join()
+        assert not robot.state().moving
+        tr = robot.trajectory
+    v, _ = _speeds(tr)
+    assert v[-1] < 1e-3
+    travelled = float(np.linalg.norm(tr.xyz_m[-1] - T0[:3, 3]))
+    assert fired[0] + 0.004 < travelled < fired[0] + 0.015
 
 
 def test_unreachable_segment_is_refused_before_moving() -> None:
