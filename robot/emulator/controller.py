@@ -68,6 +68,7 @@ class Motion:
     run_start_t: float = 0.0
     total_length: float = 0.0
     length_done: float = 0.0
+    progress_index: int = 0
 
     def as_dict(self) -> dict:
         return {
@@ -134,7 +135,7 @@ class Controller:
     def now(self) -> float:
         return time.monotonic() - self.t0
 
-    def event(self, kind: str, **details: object) -> None:
+    def event(self, kind: str, /, **details: object) -> None:
         if len(self.events) < MAX_EVENTS:
             self.events.append({"t": round(self.now(), 4), "event": kind, **details})
         log.info("%s %s", kind, details)
@@ -188,6 +189,9 @@ class Controller:
             self.runtime_state = RUNTIME_PLAYING
             self.executing_cmd = False
             self.pending_done = False
+            # A new script starts its async counters from zero, as the real control script does.
+            self.async_wr_count = 0
+            self.async_op_id = 0
             self._write_async_progress(-1)
             self._set_out_int(0, READY)
             self.event("program_started", program=program.name, reg_offset_int=program.reg_offset_int,
@@ -304,7 +308,8 @@ class Controller:
         start = self.pose if motion.targets[group[0]].kind == "l" else self.q
         motion.run = make_run(start, motion.targets, group)
         motion.run_start_t = now
-        if motion.asynchronous:
+        if motion.asynchronous and group[0] != motion.progress_index:
+            motion.progress_index = group[0]
             self._write_async_progress(group[0])
 
     def _begin_stop(self, decel: float, reason: str) -> None:
@@ -334,7 +339,7 @@ class Controller:
         if motion is None or motion.end_t is not None or motion.run is None:
             return
         run = motion.run
-        point, _, _ = run.sample(now - motion.run_start_t)
+        point, _, index = run.sample(now - motion.run_start_t)
         q_prev, pose_prev = self.q.copy(), self.pose.copy()
         if run.kind == "l":
             q = self.arm.ik_tcp(pose_vector_to_matrix(point), self.q)
@@ -349,6 +354,9 @@ class Controller:
         self.tcp_speed = (self.pose - pose_prev) / dt
         if len(motion.samples) < MAX_SAMPLES:
             motion.samples.append([round(now, 5), *map(float, self.pose)])
+        if motion.asynchronous and index != motion.progress_index and self.runtime_state == RUNTIME_PLAYING:
+            motion.progress_index = index
+            self._write_async_progress(index)
         if now - motion.run_start_t >= run.duration:
             if self._stopping_for:
                 reason, self._stopping_for = self._stopping_for, ""

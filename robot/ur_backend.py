@@ -1,0 +1,399 @@
+"""The ``ur`` robot backend: a Universal Robots arm through ``ur_rtde`` (``rtde_control`` +
+``rtde_receive``, imported when connecting).
+
+Poses cross this module's edge as UR pose vectors ``[x, y, z, rx, ry, rz]`` (m, rad, controller base
+frame); everything else is (4, 4) ``T_base_tcp``.
+
+The client's constructors and several of its waits block inside C++ while holding the GIL, so no Python
+thread can time them out. Before calling them this backend asks the controller itself, with plain
+sockets and timeouts, whether it answers (RTDE 30004, dashboard 29999) and is ready (powered on, brakes
+released, no protective stop, remote control), and turns each "no" into a one-line RobotError.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+
+from deftrack.transforms import check_transform, matrix_to_pose_vector, pose_vector_to_matrix
+from robot.base import ConnectionLost, MoveResult, PathSegment, ProtectiveStop, Robot, RobotError, RobotState
+from robot.config import RobotConfig
+
+log = logging.getLogger(__name__)
+
+RTDE_PORT, DASHBOARD_PORT = 30004, 29999
+#: Deceleration of a stopL we issue (Ctrl-C, stop(), a fault seen here), m/s^2.
+STOP_DECEL_MPS2 = 2.0
+WATCH_PERIOD_S = 0.005
+#: A blend may use at most this fraction of either neighbouring segment (the controller refuses overlaps).
+MAX_BLEND_FRACTION = 0.45
+
+ROBOT_MODE_NAMES = {-1: "no_controller", 0: "disconnected", 1: "confirm_safety", 2: "booting", 3: "power_off",
+                    4: "power_on", 5: "idle", 6: "backdrive", 7: "running", 8: "updating_firmware"}
+SAFETY_MODE_NAMES = {1: "normal", 2: "reduced", 3: "protective_stop", 4: "recovery", 5: "safeguard_stop",
+                     6: "system_emergency_stop", 7: "robot_emergency_stop", 8: "violation", 9: "fault",
+                     10: "validate_joint_id", 11: "undefined", 12: "automatic_mode_safeguard_stop",
+                     13: "system_three_position_enabling_stop"}
+
+
+# ---- readiness checks with plain sockets ------------------------------------------------------------------
+def probe_rtde(host: str, timeout_s: float) -> None:
+    """Raise RobotError unless ``host`` answers an RTDE protocol request on 30004 within ``timeout_s``."""
+    unreachable = f"robot at {host} unreachable (no answer on port {RTDE_PORT} within {timeout_s:g} s)"
+    deadline = time.monotonic() + timeout_s
+    try:
+        with socket.create_connection((host, RTDE_PORT), timeout=timeout_s) as sock:
+            sock.settimeout(max(deadline - time.monotonic(), 0.01))
+            sock.sendall(struct.pack(">HBH", 5, 86, 2))   # 'V': request protocol version 2
+            header = _recv_exact(sock, 3)
+            size, msg_type = struct.unpack(">HB", header)
+            payload = _recv_exact(sock, size - 3)
+    except ConnectionRefusedError:
+        raise RobotError(f"{unreachable}: connection refused") from None
+    except (TimeoutError, OSError, struct.error) as exc:
+        raise RobotError(f"{unreachable}: {exc or type(exc).__name__}") from None
+    if msg_type != 86 or not payload or payload[0] != 1:
+        raise RobotError(f"robot at {host}: port {RTDE_PORT} is not an RTDE server (protocol version refused)")
+
+
+def _recv_exact(sock: socket.socket, n: int) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            raise OSError("connection closed")
+        data += chunk
+    return data
+
+
+def dashboard_query(host: str, commands: list[str], timeout_s: float) -> dict[str, str]:
+    """Answers of the dashboard server (29999) to ``commands``, one line each."""
+    answers: dict[str, str] = {}
+    try:
+        with socket.create_connection((host, DASHBOARD_PORT), timeout=timeout_s) as sock:
+            reader = sock.makefile("r", encoding="utf-8", newline="\n")
+            reader.readline()  # greeting
+            for command in commands:
+                sock.sendall((command + "\n").encode())
+                answers[command] = reader.readline().strip()
+    except OSError as exc:
+        raise RobotError(f"robot at {host}: dashboard server (port {DASHBOARD_PORT}) does not answer "
+                         f"within {timeout_s:g} s ({exc or type(exc).__name__})") from None
+    return answers
+
+
+def check_ready(host: str, timeout_s: float) -> None:
+    """Raise RobotError naming what to do unless the arm is powered, released, unstopped and remote."""
+    answers = dashboard_query(host, ["robotmode", "safetystatus", "is in remote control"], timeout_s)
+    mode = answers["robotmode"].split(":")[-1].strip().upper()
+    safety = answers["safetystatus"].split(":")[-1].strip().upper()
+    if "EMERGENCY" in safety:
+        raise ProtectiveStop(f"robot at {host} is in an emergency stop (safety status {safety}): release the "
+                             "emergency stop button and power the arm on")
+    if safety == "PROTECTIVE_STOP":
+        raise ProtectiveStop(f"robot at {host} is in a protective stop: find the cause, then unlock it on the "
+                             "teach pendant")
+    if safety not in ("NORMAL", "REDUCED"):
+        raise RobotError(f"robot at {host} is not ready: safety status {safety} (expected NORMAL)")
+    if mode in ("POWER_OFF", "POWER_ON", "BOOTING", "DISCONNECTED", "CONFIRM_SAFETY", "NO_CONTROLLER"):
+        raise RobotError(f"robot at {host} is not powered on (robot mode {mode}): power it on and release "
+                         "the brakes on the teach pendant")
+    if mode == "IDLE":
+        raise RobotError(f"robot at {host} is powered but its brakes are engaged (robot mode IDLE): release "
+                         "the brakes on the teach pendant")
+    if mode != "RUNNING":
+        raise RobotError(f"robot at {host} is not ready: robot mode {mode} (expected RUNNING)")
+    if answers["is in remote control"].strip().lower() == "false":
+        raise RobotError(f"robot at {host} is in local control: switch the teach pendant to Remote Control")
+
+
+# ---- path building ----------------------------------------------------------------------------------------
+def build_movel_path(segments: list[PathSegment]) -> list[list[float]]:
+    """ur_rtde ``moveL`` path: one ``[x, y, z, rx, ry, rz, v, a, blend]`` row per waypoint.
+
+    Within a segment consecutive waypoints blend with ``blend_m``, clamped to MAX_BLEND_FRACTION of the
+    neighbouring segments; the last waypoint of every segment has blend 0 (the arm stops there)."""
+    rows: list[list[float]] = []
+    for k, seg in enumerate(segments):
+        if not seg.waypoints:
+            raise ValueError(f"segment {k} ({seg.name or 'unnamed'}) has no waypoints")
+        if seg.speed_mps <= 0 or seg.accel_mps2 <= 0 or seg.blend_m < 0:
+            raise ValueError(f"segment {k} ({seg.name or 'unnamed'}): speed_mps and accel_mps2 must be > 0 and "
+                             f"blend_m >= 0, got {seg.speed_mps}, {seg.accel_mps2}, {seg.blend_m}")
+        for i, T in enumerate(seg.waypoints):
+            pose = matrix_to_pose_vector(check_transform(T, f"segment {k} waypoint {i}"))
+            blend = seg.blend_m if i < len(seg.waypoints) - 1 else 0.0
+            rows.append([*map(float, pose), float(seg.speed_mps), float(seg.accel_mps2), float(blend)])
+    for i, row in enumerate(rows):
+        if row[8] > 0:
+            here = np.asarray(row[:3])
+            gaps = [float(np.linalg.norm(np.asarray(rows[j][:3]) - here)) for j in (i - 1, i + 1)
+                    if 0 <= j < len(rows)]
+            row[8] = min(row[8], MAX_BLEND_FRACTION * min(gaps))
+    return rows
+
+
+def _estimate_duration_s(start: np.ndarray, rows: list[list[float]]) -> float:
+    """Rest-to-rest duration of the path, generous (used only for a watchdog)."""
+    total, prev = 0.0, np.asarray(start[:3])
+    for row in rows:
+        d = float(np.linalg.norm(np.asarray(row[:3]) - prev))
+        v, a = row[6], row[7]
+        total += d / v + 2.0 * v / a + 0.2
+        prev = np.asarray(row[:3])
+    return total
+
+
+# ---- the backend ------------------------------------------------------------------------------------------
+class URRobot(Robot):
+    """A UR e-series arm at ``config.host`` (ur_rtde 1.6.5)."""
+
+    def __init__(self, config: RobotConfig) -> None:
+        self.config = config
+        self._control = None
+        self._receive = None
+        self._lost_reason = ""
+        self._stop_requested = threading.Event()
+        self._moving = False
+        self._lock = threading.RLock()   # ur_rtde interfaces are not thread safe
+
+    # ---- connection ---------------------------------------------------------------------------------------
+    def connect(self) -> None:
+        if self.is_connected:
+            return
+        host, timeout_s = self.config.host, self.config.connect_timeout_s
+        probe_rtde(host, timeout_s)
+        check_ready(host, timeout_s)
+        import rtde_control  # noqa: PLC0415  (hardware SDK: imported only when connecting)
+        import rtde_receive  # noqa: PLC0415
+
+        try:
+            self._receive = rtde_receive.RTDEReceiveInterface(host)
+        except RuntimeError as exc:
+            raise RobotError(f"robot at {host}: receive interface failed: {exc}") from None
+        try:
+            self._control = rtde_control.RTDEControlInterface(host)
+        except RuntimeError as exc:
+            self._disconnect_receive()
+            text = str(exc)
+            if "remote control" in text.lower():
+                raise RobotError(f"robot at {host} is in local control: switch the teach pendant to Remote "
+                                 "Control") from None
+            raise RobotError(f"robot at {host}: control script did not start ({text.strip()}); check that "
+                             "the arm is powered on, brakes released and not stopped") from None
+        self._lost_reason = ""
+        T_flange_tcp = pose_vector_to_matrix(np.asarray(self.config.tcp_offset, dtype=float))
+        self.set_tcp(T_flange_tcp)
+        log.info("connected to robot at %s", host)
+
+    def _disconnect_receive(self) -> None:
+        if self._receive is not None:
+            try:
+                self._receive.disconnect()
+            except RuntimeError:
+                pass
+            self._receive = None
+
+    def disconnect(self) -> None:
+        with self._lock:
+            if self._control is not None:
+                try:
+                    if not self._lost_reason and self._control.isConnected():
+                        self._control.stopScript()
+                    self._control.disconnect()
+                except RuntimeError as exc:
+                    log.debug("control disconnect: %s", exc)
+                self._control = None
+            self._disconnect_receive()
+
+    @property
+    def is_connected(self) -> bool:
+        return self._control is not None and self._receive is not None and not self._lost_reason
+
+    def _require(self):
+        if self._lost_reason:
+            raise ConnectionLost(f"connection to robot at {self.config.host} lost ({self._lost_reason}); "
+                                 "reconnect")
+        if self._control is None or self._receive is None:
+            raise RobotError(f"robot at {self.config.host} is not connected: call connect() first")
+        if not (self._receive.isConnected() and self._control.isConnected()):
+            self._lost_reason = "RTDE connection closed"
+            raise ConnectionLost(f"connection to robot at {self.config.host} lost; reconnect")
+        return self._control, self._receive
+
+    # ---- reading ------------------------------------------------------------------------------------------
+    def get_tcp_pose(self) -> np.ndarray:
+        with self._lock:
+            _, receive = self._require()
+            return pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
+
+    def get_joints(self) -> np.ndarray:
+        with self._lock:
+            _, receive = self._require()
+            return np.asarray(receive.getActualQ(), dtype=float)
+
+    def state(self) -> RobotState:
+        with self._lock:
+            if not self.is_connected:
+                return RobotState(connected=False)
+            try:
+                control, receive = self._require()
+            except ConnectionLost:
+                return RobotState(connected=False)
+            return RobotState(
+                connected=True,
+                robot_mode=ROBOT_MODE_NAMES.get(receive.getRobotMode(), str(receive.getRobotMode())),
+                safety_mode=SAFETY_MODE_NAMES.get(receive.getSafetyMode(), str(receive.getSafetyMode())),
+                program_running=bool(control.isProgramRunning()),
+                moving=self._moving,
+            )
+
+    # ---- commands -----------------------------------------------------------------------------------------
+    def set_tcp(self, T_flange_tcp: np.ndarray) -> None:
+        T = check_transform(T_flange_tcp, "T_flange_tcp")
+        with self._lock:
+            control, _ = self._require()
+            if not control.setTcp([float(v) for v in matrix_to_pose_vector(T)]):
+                raise RobotError(f"robot at {self.config.host} refused setTcp (control script not running)")
+
+    def stop(self) -> None:
+        """stopL now. During :meth:`move_path` the moving thread issues it (the client is not thread safe)."""
+        if self._moving:
+            self._stop_requested.set()
+            return
+        with self._lock:
+            if self.is_connected:
+                try:
+                    self._control.stopL(STOP_DECEL_MPS2)
+                except RuntimeError as exc:
+                    log.debug("stopL: %s", exc)
+
+    def _fault_reason(self, control, receive, t_s: float) -> str:
+        """Why the move must end now, or ""."""
+        if not (receive.isConnected() and control.isConnected()):
+            return f"connection lost at t={t_s:.2f} s"
+        if receive.isEmergencyStopped():
+            return f"emergency stop at t={t_s:.2f} s"
+        if receive.isProtectiveStopped():
+            return f"protective stop at t={t_s:.2f} s"
+        safety = receive.getSafetyMode()
+        if safety not in (1, 2):
+            return f"safety mode {SAFETY_MODE_NAMES.get(safety, safety)} at t={t_s:.2f} s"
+        if not control.isProgramRunning():
+            return f"control program stopped at t={t_s:.2f} s"
+        return ""
+
+    def move_path(self, segments: list[PathSegment]) -> MoveResult:
+        rows = build_movel_path(segments)
+        if not rows:
+            raise ValueError("move_path needs at least one segment with waypoints")
+        with self._lock:
+            control, receive = self._require()
+            safety = receive.getSafetyMode()
+            if safety not in (1, 2):
+                # moveL would re-upload the script and wait for it without a timeout: refuse first.
+                name = SAFETY_MODE_NAMES.get(safety, str(safety))
+                raise ProtectiveStop(f"robot at {self.config.host} is in {name.replace('_', ' ')}: "
+                                     "unlock it on the teach pendant before moving")
+            mode = receive.getRobotMode()
+            if mode != 7:
+                raise RobotError(f"robot at {self.config.host} is not ready to move (robot mode "
+                                 f"{ROBOT_MODE_NAMES.get(mode, mode)})")
+            start = np.asarray(receive.getActualTCPPose(), dtype=float)
+            self._stop_requested.clear()
+            self._moving = True
+            t0 = time.monotonic()
+            try:
+                return self._run_path(control, receive, rows, start, t0)
+            except KeyboardInterrupt:
+                self._stop_now(control)
+                raise
+            finally:
+                self._moving = False
+
+    def _stop_now(self, control) -> None:
+        try:
+            if control.isConnected():
+                control.stopL(STOP_DECEL_MPS2)
+        except RuntimeError as exc:
+            log.debug("stopL after fault: %s", exc)
+
+    def _run_path(self, control, receive, rows: list[list[float]], start: np.ndarray, t0: float) -> MoveResult:
+        n = len(rows)
+        try:
+            sent = control.moveL(rows, True)
+        except RuntimeError as exc:
+            self._lost_reason = str(exc)
+            return self._result(False, f"connection lost while sending the path ({exc})", 0, t0, None)
+        if not sent:
+            reason = self._fault_reason(control, receive, time.monotonic() - t0) or "controller refused the path"
+            return self._result(False, reason, 0, t0, receive)
+        watchdog_s = _estimate_duration_s(start, rows) * 2.0 + 5.0
+        seen_running, progress = False, 0
+        while True:
+            t = time.monotonic() - t0
+            try:
+                reason = self._fault_reason(control, receive, t)
+                status = control.getAsyncOperationProgressEx()
+            except RuntimeError as exc:
+                reason, status = f"connection lost at t={t:.2f} s ({exc})", None
+            if reason:
+                if reason.startswith("connection lost"):
+                    self._lost_reason = reason
+                else:
+                    self._stop_now(control)
+                return self._result(False, reason, progress, t0, receive)
+            running = status.isAsyncOperationRunning()
+            if running:
+                seen_running = True
+                progress = max(progress, int(status.progress()))
+            elif seen_running or t > 1.0:
+                break
+            if self._stop_requested.is_set():
+                self._stop_now(control)
+                return self._result(False, f"stopped by request at t={t:.2f} s", progress, t0, receive)
+            if t > watchdog_s:
+                self._stop_now(control)
+                return self._result(False, f"move did not finish within {watchdog_s:.1f} s", progress, t0, receive)
+            time.sleep(WATCH_PERIOD_S)
+        return self._check_final(receive, rows[-1], n, t0)
+
+    def _check_final(self, receive, last_row: list[float], n: int, t0: float) -> MoveResult:
+        """The pose read back must reach the last waypoint (receive data can lag a few ms: poll)."""
+        target = np.asarray(last_row[:3])
+        tolerance = self.config.final_pose_tolerance_m
+        deadline = time.monotonic() + 0.5
+        while True:
+            T = pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
+            error_m = float(np.linalg.norm(T[:3, 3] - target))
+            if error_m <= tolerance or time.monotonic() > deadline:
+                break
+            time.sleep(WATCH_PERIOD_S)
+        if error_m > tolerance:
+            return MoveResult(ok=False, stopped=False, final_T_base_tcp=T, waypoints_done=n - 1,
+                              duration_s=time.monotonic() - t0,
+                              reason=f"final pose {error_m * 1000:.1f} mm from the last waypoint "
+                                     f"(tolerance {tolerance * 1000:.1f} mm)")
+        return MoveResult(ok=True, final_T_base_tcp=T, waypoints_done=n, duration_s=time.monotonic() - t0,
+                          extra={"final_error_m": error_m})
+
+    def _result(self, ok: bool, reason: str, progress: int, t0: float, receive) -> MoveResult:
+        T = None
+        if receive is not None and not self._lost_reason:
+            try:
+                # Give the stop time to settle so the pose read back is where the arm rests.
+                deadline = time.monotonic() + 1.0
+                while time.monotonic() < deadline and math.fsum(abs(v) for v in receive.getActualTCPSpeed()) > 1e-4:
+                    time.sleep(WATCH_PERIOD_S)
+                T = pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
+            except RuntimeError:
+                T = None
+        log.warning("move stopped: %s", reason)
+        return MoveResult(ok=ok, stopped=True, reason=reason, final_T_base_tcp=T, waypoints_done=progress,
+                          duration_s=time.monotonic() - t0)

@@ -1,0 +1,226 @@
+"""The UR controller emulator against the real ur_rtde 1.6.5 client (emulator in a child process)."""
+
+from __future__ import annotations
+
+import math
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from robot.emulator.motion import Target, TrapezoidProfile, group_targets, make_run
+from robot.emulator.process import EmulatorError, EmulatorProcess
+from robot.emulator.script import ScriptError, parse_program
+
+HOST = "127.0.0.11"
+START_Q = (0.1, -1.4, 1.5, -1.6, -1.5708, 0.2)
+
+pytestmark = pytest.mark.timeout(60, method="thread")
+
+
+@pytest.fixture(scope="module")
+def emulator():
+    with EmulatorProcess(host=HOST, start_joints=START_Q) as emu:
+        yield emu
+
+
+@pytest.fixture(scope="module")
+def clients(emulator):
+    rtde_control = pytest.importorskip("rtde_control")
+    rtde_receive = pytest.importorskip("rtde_receive")
+    receive = rtde_receive.RTDEReceiveInterface(HOST)
+    control = rtde_control.RTDEControlInterface(HOST)
+    yield control, receive
+    control.stopScript()
+    control.disconnect()
+    receive.disconnect()
+
+
+def wait_for(predicate, timeout_s: float = 2.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+# ---- pure parts ------------------------------------------------------------------------------------------
+def test_trapezoid_profile_reaches_length_with_bounded_speed():
+    for length, v, a in [(0.1, 0.25, 1.2), (0.01, 0.25, 1.2), (0.3, 0.05, 0.5)]:
+        p = TrapezoidProfile(length, v, a)
+        s_end, v_end = p.at(p.duration)
+        assert s_end == pytest.approx(length, abs=1e-12) and v_end == 0.0
+        ts = np.linspace(0, p.duration, 2001)
+        s, ds = np.array([p.at(t) for t in ts]).T
+        assert ds.max() <= v + 1e-12
+        assert np.all(np.diff(s) >= -1e-15)
+        # The derivative of s matches the reported speed (finite differences).
+        assert np.allclose(np.gradient(s, ts)[5:-5], ds[5:-5], atol=a * (ts[1] - ts[0]) * 2)
+        # Analytic duration: triangular below v^2/a, trapezoidal above.
+        expected = 2 * math.sqrt(length / a) if length < v * v / a else length / v + v / a
+        assert p.duration == pytest.approx(expected, rel=1e-9)
+
+
+def test_blended_targets_form_one_run_through_every_waypoint():
+    pts = [(0.1, 0, 0.3, 0, 3.14, 0), (0.1, 0.1, 0.3, 0, 3.14, 0), (0.0, 0.1, 0.3, 0, 3.14, 0)]
+    targets = [Target("l", p, 0.1, 1.0, 0.01) for p in pts[:-1]] + [Target("l", pts[-1], 0.1, 1.0, 0.0)]
+    assert group_targets(targets) == [[0, 1, 2]]
+    run = make_run(np.array([0.0, 0.0, 0.3, 0, 3.14, 0]), targets, [0, 1, 2])
+    assert run.length == pytest.approx(0.3, abs=1e-12)
+    end, speed, index = run.sample(run.duration + 1.0)
+    assert np.allclose(end, pts[-1], atol=1e-9) and speed == 0.0 and index == 2
+    # Unblended targets stop at each waypoint: one run each.
+    assert group_targets([Target("l", p, 0.1, 1.0, 0.0) for p in pts]) == [[0], [1], [2]]
+
+
+def test_parse_program_reads_offset_and_injected_path():
+    text = (
+        "def rtde_control():\n    global reg_offset_float = 24\n    global reg_offset_int = 24\n"
+        "    def exec_move_path():\n        # inject move path\n"
+        "\tsignal_async_progress(0)\n\tmovel(p[0.1,0.2,0.3,0,3.14,0], a=1.2, v=0.25, r=0.005)\n"
+        "\tsignal_async_progress(1)\n\tmovel(p[0.2,0.2,0.3,0,3.14,0], a=0.5, v=0.1, r=0)\n"
+        "        signal_async_operation_finished()\n    end\nend\n"
+    )
+    program = parse_program(text)
+    assert program.name == "rtde_control" and program.reg_offset_int == 24
+    assert [t.pose[0] for t in program.path] == [0.1, 0.2]
+    assert (program.path[0].speed, program.path[0].accel, program.path[0].blend_m) == (0.25, 1.2, 0.005)
+    with pytest.raises(ScriptError, match="6 numbers"):
+        parse_program(text.replace("p[0.1,0.2,0.3,0,3.14,0]", "p[0.1,0.2]"))
+
+
+# ---- on the wire ---------------------------------------------------------------------------------------
+def test_receive_interface_reads_start_joints_and_consistent_tcp(emulator):
+    rtde_receive = pytest.importorskip("rtde_receive")
+    receive = rtde_receive.RTDEReceiveInterface(HOST)
+    try:
+        assert np.allclose(receive.getActualQ(), START_Q, atol=1e-9)
+        assert np.allclose(receive.getActualTCPPose(), emulator.state()["tcp_pose"], atol=1e-9)
+        assert receive.getRobotMode() == 7 and receive.getSafetyMode() == 1
+        assert receive.getSafetyStatusBits() == 1
+        assert receive.getJointMode() == [253] * 6
+        assert len(receive.getActualToolAccelerometer()) == 3
+        # UR5e at zero joints: flange at (a2 + a3, -(d4 + d6), d1 - d5) from the published DH table.
+        emulator.set_joints([0.0] * 6)
+        expected = (-0.425 - 0.3922, -(0.1333 + 0.0996), 0.1625 - 0.0997)
+        assert wait_for(lambda: np.allclose(receive.getActualTCPPose()[:3], expected, atol=1e-4))
+        emulator.set_joints(START_Q)
+        t0 = receive.getTimestamp()
+        time.sleep(0.2)
+        assert receive.getTimestamp() - t0 == pytest.approx(0.2, abs=0.05)
+    finally:
+        receive.disconnect()
+
+
+def test_control_interface_connects_and_runs_its_program(emulator, clients):
+    control, receive = clients
+    assert control.isConnected() and control.isProgramRunning()
+    assert receive.getRuntimeState() == 2
+    names = [e["command"] for e in emulator.events() if e["event"] == "dashboard"]
+    assert "PolyscopeVersion" in names and "get serial number" in names
+    # Not 127.0.0.1, so the client asks about remote control.
+    assert "is in remote control" in names
+    assert any(e["event"] == "program_started" and e["program"] == "rtde_control" for e in emulator.events())
+
+
+def test_dashboard_client_answers(emulator):
+    dashboard_client = pytest.importorskip("dashboard_client")
+    dash = dashboard_client.DashboardClient(HOST)
+    dash.connect()
+    try:
+        assert dash.isInRemoteControl()
+        assert "5.11" in dash.polyscopeVersion()
+        assert dash.robotmode() == "Robotmode: RUNNING"
+        assert dash.safetystatus() == "Safetystatus: NORMAL"
+        assert dash.getSerialNumber().isdigit()
+    finally:
+        dash.disconnect()
+
+
+def test_sync_movel_follows_a_trapezoid_on_the_line(emulator, clients):
+    control, receive = clients
+    start = np.array(receive.getActualTCPPose())
+    target = start.copy()
+    target[:3] += (0.04, -0.02, 0.01)
+    length, v, a = float(np.linalg.norm(target[:3] - start[:3])), 0.25, 1.2
+    t0 = time.monotonic()
+    assert control.moveL(target.tolist(), v, a)
+    elapsed = time.monotonic() - t0
+    expected_s = 2 * math.sqrt(length / a)          # triangular profile: length < v^2 / a
+    assert elapsed == pytest.approx(expected_s, abs=0.1)
+    motion = emulator.motions()[-1]
+    assert motion["kind"] == "movel" and motion["end_reason"] == "done"
+    samples = np.array(motion["samples"])
+    assert samples[-1, 0] - samples[0, 0] == pytest.approx(expected_s, abs=0.02)
+    direction = (target[:3] - start[:3]) / length
+    rel = samples[:, 1:4] - start[:3]
+    off_line = np.linalg.norm(rel - np.outer(rel @ direction, direction), axis=1)
+    assert off_line.max() < 1e-6
+    assert np.allclose(samples[-1, 1:4], target[:3], atol=1e-9)
+    assert wait_for(lambda: np.allclose(receive.getActualTCPPose()[:3], target[:3], atol=1e-6))
+    # The client only sees the move as done after the "done" handshake: commands in order.
+    names = [c["name"] for c in emulator.commands()]
+    assert names[-1] == "movel"
+
+
+def test_protective_stop_stops_program_and_sync_move_returns_false(emulator, clients):
+    control, receive = clients
+    start = np.array(receive.getActualTCPPose())
+    target = start.copy()
+    target[0] += 0.08
+    emulator.inject_protective_stop(at_fraction=0.4)
+    assert control.moveL(target.tolist(), 0.25, 1.2) is False
+    # The receive stream can be a few milliseconds behind the control stream.
+    assert wait_for(receive.isProtectiveStopped)
+    assert receive.getSafetyStatusBits() & 0b100
+    assert not control.isProgramRunning()
+    # The arm brakes for a few milliseconds after the client has given up on the move.
+    assert wait_for(lambda: emulator.motions()[-1]["end_t"] is not None)
+    motion = emulator.motions()[-1]
+    assert motion["end_reason"] == "protective_stop"
+    covered = (motion["samples"][-1][1] - start[0]) / 0.08
+    assert 0.4 <= covered < 0.6   # fired at 40 %, then a short braking distance
+    # Recovery as the doc prescribes: unlock on the dashboard, re-upload the script.
+    dashboard_client = pytest.importorskip("dashboard_client")
+    dash = dashboard_client.DashboardClient(HOST)
+    dash.connect()
+    dash.unlockProtectiveStop()
+    dash.disconnect()
+    assert wait_for(lambda: not receive.isProtectiveStopped())
+    assert control.reuploadScript()
+    assert wait_for(control.isProgramRunning)
+    assert control.moveL(start.tolist(), 0.5, 2.0)
+
+
+def test_control_channel_rejects_bad_requests(emulator):
+    with pytest.raises(EmulatorError, match="unknown cmd"):
+        emulator.request("no_such_command")
+    with pytest.raises(EmulatorError, match="at_fraction must be in"):
+        emulator.inject_protective_stop(at_fraction=1.5)
+    with socket.create_connection((HOST, emulator.control_port), timeout=2) as sock:
+        sock.sendall(b"not json\n")
+        assert b'"ok": false' in sock.recv(4096)
+
+
+def test_sigterm_exits_cleanly_and_bad_arguments_are_reported():
+    emu = EmulatorProcess(host="127.0.0.12").start()
+    proc = emu._proc
+    assert proc is not None
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=5) == 0
+    assert time.monotonic() - t0 < 3.0
+    emu.stop()
+    bad = subprocess.run([sys.executable, "-m", "robot.emulator", "--start-joints", "1,2,3"],
+                         capture_output=True, text=True, timeout=20)
+    assert bad.returncode == 2 and "expected 6 numbers" in bad.stderr
+
+
+def test_second_emulator_on_a_busy_address_fails_with_a_clear_error(emulator):
+    with pytest.raises(EmulatorError, match="cannot listen on 127.0.0.11"):
+        EmulatorProcess(host=HOST, start_timeout_s=5).start()
