@@ -56,7 +56,7 @@ robot:
   host: 127.0.0.1           # controller address for backend ur (or --host)
   connect_timeout_s: 5.0
   tcp_offset: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]   # the tool tip in the flange frame, UR pose vector (m, rad)
-  sim_start_joints: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]   # rad
+  sim_start_joints: [2.8409, -1.7140, 1.7997, -1.6564, -1.5708, -1.8715]   # rad: UR5e TCP 0.3 m above (0.45, 0), down
   sim_rate_hz: 500.0
   final_pose_tolerance_m: 0.002
 

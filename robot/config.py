@@ -24,8 +24,6 @@ class RobotConfig:
     sim_start_joints: tuple[float, float, float, float, float, float] = (
         2.8409, -1.7140, 1.7997, -1.6564, -1.5708, -1.8715)
     sim_rate_hz: float = 500.0
-    #: Pace the simulation at wall-clock speed (False: as fast as it computes).
-    sim_real_time: bool = False
     final_pose_tolerance_m: float = 0.002
 
     def __post_init__(self) -> None:

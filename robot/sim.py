@@ -9,7 +9,7 @@ ROT_EQUIV_M)`` long, so a pure re-orientation also takes time. Joints follow by 
 previous step; a segment whose joint speeds would exceed the model's limits is slowed down as a whole
 until they fit. The executed TCP and joint trajectory is recorded in :attr:`SimRobot.trajectory`.
 
-Time runs as fast as it computes unless ``real_time`` (or ``RobotConfig.sim_real_time``) is set. Faults
+Time runs as fast as it computes unless ``SimRobot(config, real_time=True)``. Faults
 can be injected for tests and rehearsals (:meth:`SimRobot.inject_protective_stop`,
 :meth:`SimRobot.inject_connection_loss`).
 """
@@ -116,9 +116,9 @@ class _Motion:
 class SimRobot(Robot):
     """Kinematic simulation of the configured UR model, starting at ``config.sim_start_joints``."""
 
-    def __init__(self, config: RobotConfig, real_time: bool | None = None) -> None:
+    def __init__(self, config: RobotConfig, real_time: bool = False) -> None:
         self.config = config
-        self.real_time = config.sim_real_time if real_time is None else real_time
+        self.real_time = real_time
         self.kin = URKinematics(config.model, tcp_transform(config))
         self.dt_s = 1.0 / config.sim_rate_hz
         self._q = np.array(config.sim_start_joints, dtype=float)
