@@ -115,7 +115,7 @@ def test_published_ur5e_dh_values() -> None:
 
 
 def test_zero_pose_is_stretched_along_minus_x() -> None:
-    # At q = 0 the arm lies along -x of base: x = a2 + a3, y = -(d4 + d6)... in UR's base frame.
+    # At q = 0 the arm lies stretched along -x of the controller's base frame, the wrist offsets along -y.
     m = get_model("ur5e")
     T = URKinematics("ur5e").fk(np.zeros(6))
     np.testing.assert_allclose(T[:3, 3], [m.a_m[1] + m.a_m[2], -(m.d_m[3] + m.d_m[5]), m.d_m[0] - m.d_m[4]],

@@ -62,6 +62,13 @@ def test_executes_a_cut_on_the_commanded_path() -> None:
     np.testing.assert_allclose(tr.T_base_tcp[mid][:3, 2], [0, 0, -1], atol=1e-6)
     # 500 Hz samples.
     assert np.median(np.diff(tr.t_s)) == pytest.approx(0.002)
+    # Speeds: never above the approach speed, cut at the cut speed; joints within their limits.
+    v, _ = _speeds(tr)
+    assert v.max() <= 0.1 * (1 + 1e-6)
+    at_depth = np.abs(tr.xyz_m[1:, 2] - 0.03) < 1e-9
+    assert v[at_depth].max() == pytest.approx(0.02, rel=1e-3)
+    qd = np.abs(np.diff(tr.q, axis=0)) / np.diff(tr.t_s)[:, None]
+    assert (qd <= kin.qd_max).all()
 
 
 def test_speed_and_acceleration_of_a_blended_polyline() -> None:

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from deftrack.transforms import pose_vector_to_matrix
+from deftrack.transforms import make_transform, pose_vector_to_matrix, rotvec_to_matrix, transform_error
 from robot.config import TrajectoryConfig
-from robot.trajectory import TrajectoryError, build_trajectory, resample_path
+from robot.trajectory import TrajectoryError, build_trajectory, interpolate_pose, resample_path, sample_line
 
 
 def _flat_line(n: int = 7, z: float = 0.04) -> tuple[np.ndarray, np.ndarray]:
@@ -141,3 +141,17 @@ def test_unknown_task_is_refused() -> None:
     P, N = _flat_line()
     with pytest.raises(TrajectoryError, match="task must be"):
         build_trajectory(P, N, TrajectoryConfig(), task="drill")
+
+
+def test_linear_move_samples() -> None:
+    T0 = make_transform(np.eye(3), [0.4, 0.0, 0.2])
+    T1 = make_transform(rotvec_to_matrix([0.0, 0.0, 0.6]), [0.4, 0.1, 0.2])
+    mid = interpolate_pose(T0, T1, 0.5)
+    np.testing.assert_allclose(mid[:3, 3], [0.4, 0.05, 0.2])
+    np.testing.assert_allclose(mid[:3, :3], rotvec_to_matrix([0.0, 0.0, 0.3]), atol=1e-12)
+    samples = sample_line(T0, T1, step_m=0.004)
+    assert len(samples) == 25
+    np.testing.assert_allclose([d for d, _ in samples], np.arange(1, 26) * 0.004, atol=1e-12)
+    assert transform_error(samples[-1][1], T1) == pytest.approx((0.0, 0.0), abs=1e-9)
+    # A pure rotation is sampled by angle.
+    assert len(sample_line(T0, make_transform(rotvec_to_matrix([0.5, 0, 0]), T0[:3, 3]), 0.004, 0.05)) == 10
