@@ -298,6 +298,9 @@ class SimRobot(Robot):
 
     def _run_motion(self, m: _Motion) -> tuple[str | None, int]:
         """Execute one planned motion; returns (why it stopped or None, waypoints reached)."""
+        if len(m.t_s) == 0:
+            # Already there: every waypoint of this motion is reached without moving.
+            return None, len(m.line.s_nodes) - 1
         reached = 0
         k = 0
         try:

@@ -238,6 +238,13 @@ def test_unreachable_segment_is_refused_before_moving() -> None:
         np.testing.assert_allclose(robot.get_joints(), q0)
 
 
+def test_move_to_where_the_arm_already_is() -> None:
+    with SimRobot(RobotConfig()) as robot:
+        T0 = robot.get_tcp_pose()
+        result = robot.move_path([PathSegment([T0, T0], 0.1, 0.5, blend_m=0.001)])
+        assert result.ok and result.waypoints_done == 2 and result.duration_s == 0.0
+
+
 def test_not_connected_is_an_error() -> None:
     robot = SimRobot(RobotConfig())
     with pytest.raises(RobotError, match="not connected"):
