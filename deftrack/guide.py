@@ -14,6 +14,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,18 +24,13 @@ from deftrack.config import Config
 from deftrack.errors import DeftrackError, SourceError
 from deftrack.frames import RGBDFrame
 from deftrack.tracker.result import TrackResult
-from deftrack.transforms import apply, invert, matrix_to_pose_vector
+from deftrack.transforms import apply, invert
+
+if TYPE_CHECKING:
+    from robot.safety import Check
+    from robot.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Check:
-    """One safety check's outcome (the same shape the robot package reports)."""
-
-    name: str
-    ok: bool
-    detail: str = ""
 
 
 @dataclass
@@ -49,7 +45,7 @@ class GuideRun:
     T_base_camera: np.ndarray | None = None
     path_base_m: np.ndarray | None = None
     normals_base: np.ndarray | None = None
-    poses: list[tuple[str, np.ndarray]] = field(default_factory=list)
+    trajectory: Trajectory | None = None
     checks: list[Check] = field(default_factory=list)
     executed: bool = False
     outcome: str = "planned"
@@ -59,9 +55,10 @@ class GuideRun:
     record_path: str = ""
 
     def poses_json(self) -> list[dict]:
-        return [
-            {"name": name, "pose": [round(float(v), 6) for v in matrix_to_pose_vector(T)]} for name, T in self.poses
-        ]
+        """``[{"name", "pose": [x, y, z, rx, ry, rz]}]`` (m, rad, base frame) in motion order."""
+        if self.trajectory is None:
+            return []
+        return [{"name": p["name"], "pose": [round(v, 6) for v in p["pose"]]} for p in self.trajectory.pose_vectors()]
 
     def to_json(self) -> dict:
         return {
@@ -140,22 +137,19 @@ def line_in_base(result: TrackResult, T_base_camera: np.ndarray) -> tuple[np.nda
 
 
 def plan_and_check(run: GuideRun, config: Config, q_current: np.ndarray, T_flange_tcp: np.ndarray) -> None:
-    """Build the trajectory from ``run.path_base_m`` and check it; fills ``run.poses`` and ``run.checks``."""
+    """Build the trajectory from ``run.path_base_m`` and check it; fills ``run.trajectory`` and ``run.checks``."""
+    from robot.kinematics import URKinematics
     from robot.safety import check_trajectory
     from robot.trajectory import build_trajectory
 
-    from robot.kinematics import URKinematics
-
     t0 = time.perf_counter()
-    traj = build_trajectory(run.path_base_m, run.normals_base, config.trajectory, task=run.task)
-    run.poses = list(traj.poses)
+    run.trajectory = build_trajectory(run.path_base_m, run.normals_base, config.trajectory, task=run.task)
     run.timings_ms["trajectory"] = (time.perf_counter() - t0) * 1e3
     t0 = time.perf_counter()
     kin = URKinematics(config.robot.model, T_flange_tcp)
-    report = check_trajectory(traj, kin, config.safety, config.trajectory, q_current)
+    report = check_trajectory(run.trajectory, kin, config.safety, config.trajectory, q_current)
     run.timings_ms["checks"] = (time.perf_counter() - t0) * 1e3
-    run.checks = [Check(c.name, bool(c.ok), c.detail) for c in report.checks]
-    run._trajectory = traj  # type: ignore[attr-defined]
+    run.checks = list(report.checks)
 
 
 def run_guide(
@@ -177,9 +171,8 @@ def run_guide(
     tests pass one that hands out a prepared simulated robot (e.g. with a fault injected).
     Returns the run (also written as a run record); raises :class:`DeftrackError` for bad input.
     """
-    from robot.factory import make_robot, tcp_transform
-
     from calibration.calib_file import load_calibration
+    from robot.factory import make_robot, tcp_transform
 
     task = task or config.trajectory.task
     run = GuideRun(source=source_spec, task=task)
@@ -227,7 +220,7 @@ def run_guide(
             run.executed = True
             robot.set_tcp(T_flange_tcp)
             try:
-                move = robot.move_path(run._trajectory.segments())  # type: ignore[attr-defined]
+                move = robot.move_path(run.trajectory.segments())
             except KeyboardInterrupt:
                 robot.stop()
                 run.outcome, run.message = "interrupted", "interrupted (Ctrl-C): the arm was stopped"

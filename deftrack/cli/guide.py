@@ -44,7 +44,7 @@ def format_table(run) -> str:
             f"deformation: {r.shape}, {len(r.line_px)} points, {r.max_deformation_m * 1000:.1f} mm deep, "
             f"confidence {r.confidence:.2f}"
         )
-    if run.poses:
+    if run.trajectory is not None:
         lines.append("target poses (base frame; UR pose vectors: metres, rotation vector in radians):")
         lines.append(f"  {'#':>3} {'name':<9}{'x':>9}{'y':>9}{'z':>9}{'rx':>9}{'ry':>9}{'rz':>9}")
         for i, item in enumerate(run.poses_json()):
@@ -66,9 +66,9 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> int:
         from deftrack.config import load_config
+        from deftrack.demo import DEMO_CALIBRATION
         from deftrack.errors import DeftrackError
         from deftrack.guide import run_guide
-        from deftrack.demo import DEMO_CALIBRATION
 
         config = load_config(args.config)
         calibration = args.calibration or config.guide.calibration

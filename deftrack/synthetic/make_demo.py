@@ -1,0 +1,76 @@
+"""Rebuild the bundled demo: ``python -m deftrack.synthetic.make_demo [--out DIR]``.
+
+A D415-like camera 0.6 m above the table watches a sponge being pressed: two frames undeformed, then a
+groove 20 deg from the image's vertical appears and deepens to 10 mm over four frames and holds. The
+frames are rendered with noise and a few holes, written through the RealSense SDK's own recorder
+(``demo.db3``), with the scene's ground truth (``demo_truth.json``), the cell's eye-to-hand calibration
+(``demo_calibration.yaml``: the renderer's true ``T_base_camera``) and an annotated last frame for the
+README (``annotated_demo.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+from pathlib import Path
+
+from deftrack.demo import DATA_DIR
+
+#: The demo scene. 640x480 keeps the recording small.
+DEMO_FRAMES = 8
+DEMO_ABSENT_FRAMES = 2
+DEMO_PRESS_FRAMES = 4
+
+
+def demo_spec():
+    from deftrack.synthetic.scene import SceneSpec
+
+    return SceneSpec(width=640, height=480, groove="line", groove_angle_deg=20.0, groove_offset_m=0.008,
+                     groove_depth_m=0.010, groove_width_m=0.016, noise=True, hole_fraction=0.01, seed=7)
+
+
+def build_demo(out_dir: Path = DATA_DIR) -> dict[str, Path]:
+    """Write the demo files into ``out_dir``; returns their paths by name."""
+    from calibration.calib_file import HandEyeCalibration, save_calibration
+    from deftrack.config import Config
+    from deftrack.output.annotate import annotate
+    from deftrack.output.writers import write_png_atomic
+    from deftrack.synthetic.scene import press_sequence
+    from deftrack.synthetic.write_realsense import write_realsense_recording
+    from deftrack.tracker.tracker import Tracker
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rendered = list(press_sequence(demo_spec(), DEMO_FRAMES, DEMO_ABSENT_FRAMES, DEMO_PRESS_FRAMES))
+    paths = {
+        "recording": out_dir / "demo.db3",
+        "truth": out_dir / "demo_truth.json",
+        "calibration": out_dir / "demo_calibration.yaml",
+        "picture": out_dir / "annotated_demo.png",
+    }
+    write_realsense_recording(paths["recording"], (r.frame for r in rendered))
+    last = rendered[-1]
+    last.truth.save(paths["truth"])
+    save_calibration(paths["calibration"], HandEyeCalibration(
+        "eye_to_hand", last.truth.T_base_camera,
+        {"method": "synthetic ground truth (the demo renderer's camera pose)",
+         "date": _dt.date.today().isoformat(), "camera": "synthetic D415, 640x480"},
+    ))
+    config = Config()
+    tracker = Tracker(config.detection, config.tracker)
+    for r in rendered:
+        result = tracker.track(r.frame)
+    write_png_atomic(paths["picture"], annotate(last.frame.color_rgb, result))
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m deftrack.synthetic.make_demo", description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=DATA_DIR, help="folder for the demo files (default: the package's)")
+    args = p.parse_args(argv)
+    for name, path in build_demo(args.out).items():
+        print(f"{name}: {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
