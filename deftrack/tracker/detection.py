@@ -1,7 +1,7 @@
 """Algorithm 1: find the white object and its area of interest (AOI).
 
 Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated copy
-(about 320 px wide), clean it with morphology, take the connected components above ``min_area_px``,
+(about 160 px wide), clean it with morphology, take the connected components above ``min_area_px``,
 pick the target, then redo the threshold at full resolution inside the target's box only. The AOI mask
 is the target's outline with its holes filled (a shaded groove must not cut the object apart), eroded by
 ``edge_erode_px`` to drop flying pixels at the outline, and restricted to pixels with valid depth.
@@ -17,7 +17,7 @@ import numpy as np
 from deftrack.tracker.config import DetectionConfig
 
 #: Width of the decimated image the coarse detection runs on (pixels).
-COARSE_WIDTH_PX = 320
+COARSE_WIDTH_PX = 160
 
 
 @dataclass
@@ -61,32 +61,34 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     """
     H, W = depth.shape
     step = max(1, W // COARSE_WIDTH_PX)
-    small = np.ascontiguousarray(color_rgb[::step, ::step])
+    ws, hs = max(1, W // step), max(1, H // step)
+    small = cv2.resize(color_rgb, (ws, hs), interpolation=cv2.INTER_NEAREST) if step > 1 else color_rgb
+    sx, sy = W / ws, H / hs
     coarse = _white_mask(small, cfg, max(1, round(cfg.morph_kernel_px / step)))
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(coarse, connectivity=8)
-    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.int64) * step * step
+    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * (sx * sy)
     ok = np.flatnonzero(areas >= cfg.min_area_px) + 1
     if ok.size == 0:
         biggest = int(areas.max()) if areas.size else 0
-        return f"no white object of at least {cfg.min_area_px} px (largest {biggest} px)"
+        return f"no white object of at least {cfg.min_area_px} px (largest about {biggest} px)"
     if cfg.target == "center":
-        c = centroids[ok] * step - np.array([(W - 1) / 2.0, (H - 1) / 2.0])
+        c = centroids[ok] * np.array([sx, sy]) - np.array([(W - 1) / 2.0, (H - 1) / 2.0])
         target = int(ok[np.argmin((c * c).sum(axis=1))])
     else:
         target = int(ok[np.argmax(areas[ok - 1])])
 
     x, y, w, h = (int(v) for v in stats[target, :4])
-    pad = step + cfg.morph_kernel_px
-    x0, y0 = max(0, x * step - pad), max(0, y * step - pad)
-    x1, y1 = min(W, (x + w) * step + pad), min(H, (y + h) * step + pad)
+    pad = int(np.ceil(max(sx, sy))) + cfg.morph_kernel_px
+    x0, y0 = max(0, int(x * sx) - pad), max(0, int(y * sy) - pad)
+    x1, y1 = min(W, int((x + w) * sx) + pad), min(H, int((y + h) * sy) + pad)
     fine = _white_mask(color_rgb[y0:y1, x0:x1], cfg, cfg.morph_kernel_px)
     nf, flabels = cv2.connectedComponents(fine, connectivity=8)
     if nf <= 1:
         return "the white object vanished at full resolution"
     # The full-resolution component that overlaps the coarse target most is the target.
-    ys = np.arange(y0, y1) // step
-    xs = np.arange(x0, x1) // step
-    coarse_target = labels[np.minimum(ys, labels.shape[0] - 1)][:, np.minimum(xs, labels.shape[1] - 1)] == target
+    ys = np.minimum((np.arange(y0, y1) / sy).astype(np.int64), hs - 1)
+    xs = np.minimum((np.arange(x0, x1) / sx).astype(np.int64), ws - 1)
+    coarse_target = labels[ys][:, xs] == target
     votes = np.bincount(flabels[coarse_target], minlength=nf)
     votes[0] = 0
     obj = (flabels == int(np.argmax(votes))).astype(np.uint8)

@@ -117,10 +117,11 @@ def scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m
     valid = d > -1.0
     n_lines = int(np.count_nonzero(valid.any(axis=1)))
     low = valid & (d < floor_m)
-    interior = np.zeros_like(low)
-    interior[:, 1:] = np.logical_or.accumulate(low, axis=1)[:, :-1]
-    interior[:, :-1] &= np.logical_or.accumulate(low[:, ::-1], axis=1)[:, ::-1][:, 1:]
-    interior[:, -1] = False
+    n = d.shape[1]
+    first_low = np.where(low.any(axis=1), low.argmax(axis=1), n)
+    last_low = n - 1 - low[:, ::-1].argmax(axis=1)
+    pos = np.arange(n)[None, :]
+    interior = (pos > first_low[:, None]) & (pos < last_low[:, None])
     dd = np.where(interior, d, np.float32(-1.0))
     idx = dd.argmax(axis=1)
     lines = np.arange(d.shape[0])
@@ -150,6 +151,23 @@ def best_scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, fl
     return by_cols if by_cols.t.size > by_rows.t.size else by_rows
 
 
+class Poly:
+    """A least-squares polynomial ``s(t)`` in a centred, scaled variable (well conditioned at any degree)."""
+
+    def __init__(self, t: np.ndarray, s: np.ndarray, degree: int) -> None:
+        self.c = float(t.mean())
+        self.h = max(float(np.abs(t - self.c).max()), 1.0)
+        V = self._vander(t, degree)
+        self.coef = np.linalg.solve(V.T @ V + 1e-12 * np.eye(degree + 1), V.T @ s)
+        self.degree = degree
+
+    def _vander(self, t: np.ndarray, degree: int) -> np.ndarray:
+        return np.vander((t - self.c) / self.h, degree + 1, increasing=True)
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        return self._vander(np.asarray(t, dtype=np.float64), self.degree) @ self.coef
+
+
 def _ransac_line(t: np.ndarray, s: np.ndarray, iterations: int, thr: float,
                  rng: np.random.Generator) -> np.ndarray | None:
     """Inlier mask of the best line ``s = a t + b`` by RANSAC then least squares."""
@@ -169,25 +187,22 @@ def _ransac_line(t: np.ndarray, s: np.ndarray, iterations: int, thr: float,
     for _ in range(2):
         if inl.sum() < 2:
             return None
-        coef = np.polyfit(t[inl], s[inl], 1)
-        inl = np.abs(np.polyval(coef, t) - s) < thr
+        inl = np.abs(Poly(t[inl], s[inl], 1)(t) - s) < thr
     return inl
 
 
-def _grow_poly(t: np.ndarray, s: np.ndarray, start: np.ndarray, degree: int,
-               thr: float) -> tuple[np.ndarray, np.ndarray]:
+def _grow_poly(t: np.ndarray, s: np.ndarray, start: np.ndarray, degree: int, thr: float) -> tuple[Poly, np.ndarray]:
     inl = start
-    coef = np.polyfit(t[inl], s[inl], degree)
+    poly = Poly(t[inl], s[inl], degree)
     for _ in range(3):
-        new = np.abs(np.polyval(coef, t) - s) < thr
+        new = np.abs(poly(t) - s) < thr
         if new.sum() <= degree + 1:
             break
-        coef = np.polyfit(t[new], s[new], degree)
+        poly = Poly(t[new], s[new], degree)
         if np.array_equal(new, inl):
             break
         inl = new
-    inl = np.abs(np.polyval(coef, t) - s) < thr
-    return coef, inl
+    return poly, np.abs(poly(t) - s) < thr
 
 
 def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -> LineModel | str:
@@ -206,21 +221,21 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
             if fits[deg - 1][1].sum() > deg + 3:
                 fits[deg] = _grow_poly(t, s, fits[deg - 1][1], deg, thr)
     top = max(fits)
-    r_top = np.polyval(fits[top][0], t[fits[top][1]]) - s[fits[top][1]]
+    r_top = fits[top][0](t[fits[top][1]]) - s[fits[top][1]]
     sigma = max(float(np.std(r_top)), _SIGMA_FLOOR_PX)
     n = t.size
 
     def criterion(deg: int) -> float:
-        r = np.polyval(fits[deg][0], t) - s
+        r = fits[deg][0](t) - s
         return float(np.minimum(r * r, thr * thr).sum() / (sigma * sigma) + (deg + 1) * np.log(n))
 
     degree = min(fits, key=criterion) if cfg.curve != "never" else 1
     if degree > 1:
         t_span = np.linspace(t[fits[degree][1]].min(), t[fits[degree][1]].max(), 50)
-        sagitta = np.abs(np.polyval(fits[degree][0], t_span) - np.polyval(fits[1][0], t_span)).max()
+        sagitta = np.abs(fits[degree][0](t_span) - fits[1][0](t_span)).max()
         if sagitta < _MIN_SAGITTA_PX:
             degree = 1
-    coef, inl = fits[degree]
+    poly, inl = fits[degree]
     if inl.sum() < cfg.min_line_points:
         return f"no line through the deepest points ({int(inl.sum())} of {t.size} agree)"
     t_in = t[inl]
@@ -230,17 +245,16 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
 
         spline = make_smoothing_spline(t_in, s[inl])
         t_lo, t_hi = float(t_in.min()), float(t_in.max())
-        lin = np.polyfit(t_in, s[inl], 1)
+        slope = float(np.polyfit(t_in, s[inl], 1)[0])
 
         def curve(tt: np.ndarray) -> np.ndarray:
-            # A spline extrapolates wildly: continue it beyond its data with its end values' line slope.
+            # A spline extrapolates wildly: continue it beyond its data with the straight line's slope.
             inner = np.clip(tt, t_lo, t_hi)
-            return spline(inner) + lin[0] * (tt - inner)
+            return spline(inner) + slope * (tt - inner)
 
         shape = "curve"
     else:
-        def curve(tt: np.ndarray) -> np.ndarray:
-            return np.polyval(coef, tt)
+        curve = poly
 
         shape = "line" if degree == 1 else "curve"
     ss = curve(ts)

@@ -69,7 +69,7 @@ def fit_plane(xn: np.ndarray, yn: np.ndarray, z_m: np.ndarray, inlier_m: float, 
     A = np.column_stack([xn, yn, np.ones(m)])
     z_med = float(np.median(z_m))
     thr_w = inlier_m / (z_med * z_med)
-    score = rng.choice(m, size=min(SCORE_POINTS, m), replace=False)
+    score = rng.integers(0, m, size=min(SCORE_POINTS, m))
     picks = rng.integers(0, m, size=(iterations, 3))
     params, ok = _solve3(A[picks], w[picks])
     params = params[ok]
@@ -81,7 +81,8 @@ def fit_plane(xn: np.ndarray, yn: np.ndarray, z_m: np.ndarray, inlier_m: float, 
         inl = np.abs(A @ best - w) < thr_w
         if inl.sum() < 3:
             return None
-        best = np.linalg.lstsq(A[inl], w[inl], rcond=None)[0]
+        Ai = A[inl]
+        best = np.linalg.solve(Ai.T @ Ai, Ai.T @ w[inl])
     inl = np.abs(A @ best - w) < thr_w
     z_fit = 1.0 / (A[inl] @ best)
     rms = float(np.sqrt(np.mean((z_m[inl] - z_fit) ** 2))) if inl.any() else float("inf")

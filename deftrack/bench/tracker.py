@@ -1,0 +1,98 @@
+"""Tracker speed per stage, on one core, next to the paper's plain loop and a frame copy.
+
+Run::
+
+    python -m deftrack.bench.tracker            # 640x480 and 1280x720, 200 repeats
+    python -m deftrack.bench.tracker --repeats 50 --json
+
+For each resolution it renders a noisy synthetic frame (a slanted groove in a sponge), then prints the
+median milliseconds per frame of every tracker stage in ``surface`` and ``paper`` mode, of the paper's
+method written as plain per-row Python loops (``paper_line_reference`` on the AOI), and of one numpy
+copy of the colour and depth frame (the memory-bandwidth floor), with ratios to the tracker's total.
+OpenCV runs single-threaded (``cv2.setNumThreads(1)``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Callable
+
+import cv2
+
+from deftrack.frames import RGBDFrame
+from deftrack.synthetic.scene import SceneSpec, render
+from deftrack.tracker.config import DetectionConfig, TrackerConfig
+from deftrack.tracker.detection import detect_object
+from deftrack.tracker.paper import paper_line_reference
+from deftrack.tracker.tracker import Tracker
+
+RESOLUTIONS = ((640, 480), (1280, 720))
+
+
+def _median_ms(fn: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
+def _stage_medians(frame: RGBDFrame, mode: str, repeats: int) -> dict[str, float]:
+    tracker = Tracker(DetectionConfig(), TrackerConfig(mode=mode))
+    for _ in range(5):
+        tracker.track(frame)
+    per_stage: dict[str, list[float]] = {}
+    for _ in range(repeats):
+        res = tracker.track(frame)
+        for k, v in res.timings_ms.items():
+            per_stage.setdefault(k, []).append(v)
+    return {k: statistics.median(v) for k, v in per_stage.items()}
+
+
+def bench_resolution(width: int, height: int, repeats: int) -> dict:
+    """Median ms per stage at one resolution (see the module docstring)."""
+    frame = render(SceneSpec(width=width, height=height, groove_angle_deg=20.0, seed=1)).frame
+    out: dict = {"resolution": f"{width}x{height}"}
+    out["surface"] = _stage_medians(frame, "surface", repeats)
+    out["paper"] = _stage_medians(frame, "paper", repeats)
+    det = detect_object(frame.color_rgb, frame.depth, DetectionConfig())
+    loops = max(3, repeats // 20)
+    out["paper_loop_ms"] = _median_ms(lambda: paper_line_reference(det.depth, det.aoi_mask, 3), loops)
+    out["frame_copy_ms"] = _median_ms(lambda: (frame.color_rgb.copy(), frame.depth.copy()), repeats)
+    return out
+
+
+def _table(results: list[dict]) -> str:
+    lines = []
+    for r in results:
+        s, p = r["surface"], r["paper"]
+        lines.append(f"== {r['resolution']} (median ms per frame, 1 thread)")
+        for mode, st in (("surface", s), ("paper", p)):
+            stages = "  ".join(f"{k} {v:.3f}" for k, v in st.items() if k != "total")
+            lines.append(f"  {mode:8s} total {st['total']:.3f}   [{stages}]")
+        lines.append(f"  paper method, plain Python loop   {r['paper_loop_ms']:.3f}")
+        lines.append(f"  numpy copy of the frame (floor)   {r['frame_copy_ms']:.3f}")
+        lines.append(f"  ratios: loop / paper mode {r['paper_loop_ms'] / p['total']:.1f}x   "
+                     f"loop / surface mode {r['paper_loop_ms'] / s['total']:.1f}x   "
+                     f"surface / frame copy {s['total'] / r['frame_copy_ms']:.1f}x   "
+                     f"paper / frame copy {p['total'] / r['frame_copy_ms']:.1f}x")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=200, help="frames timed per measurement (median)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    results = [bench_resolution(w, h, args.repeats) for w, h in RESOLUTIONS]
+    print(json.dumps(results, indent=1) if args.json else _table(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
