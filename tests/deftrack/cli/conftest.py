@@ -1,0 +1,54 @@
+"""Recordings of synthetic scenes with known geometry, and calibration files, for the CLI tests."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibration.calib_file import HandEyeCalibration, save_calibration
+from deftrack.synthetic.scene import GroundTruth, SceneSpec, press_sequence, render
+
+
+def distance_to_polyline_m(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """(N,) distance of each of ``points`` (N, 3) to the polyline (M, 3), metres."""
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    t = np.einsum("nmk,mk->nm", points[:, None, :] - a[None], ab) / np.einsum("mk,mk->m", ab, ab)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - closest, axis=2).min(axis=1)
+
+
+@pytest.fixture
+def make_recording(tmp_path) -> Callable[..., tuple[Path, GroundTruth]]:
+    """``make_recording(spec, n_frames=3, fmt="ros2")`` -> (path, ground truth of the last frame).
+
+    With ``n_frames > 1`` and a groove, the frames are a press sequence (absent, then deepening).
+    """
+    from deftrack.synthetic.write_rosbag import write_ros2_bag
+
+    def make(spec: SceneSpec, n_frames: int = 3, name: str = "scene") -> tuple[Path, GroundTruth]:
+        if spec.groove == "none" or n_frames == 1:
+            rendered = [render(spec, index=i, stamp_s=i / 30.0) for i in range(n_frames)]
+        else:
+            rendered = list(press_sequence(spec, n_frames, absent_frames=1, press_frames=max(1, n_frames - 2)))
+        path = tmp_path / name
+        write_ros2_bag(path, [r.frame for r in rendered])
+        return path, rendered[-1].truth
+
+    return make
+
+
+@pytest.fixture
+def make_calibration(tmp_path) -> Callable[..., Path]:
+    """``make_calibration(T, setup="eye_to_hand")`` -> path of a calibration file holding ``T``."""
+
+    def make(T: np.ndarray, setup: str = "eye_to_hand", name: str = "calibration.yaml") -> Path:
+        path = tmp_path / name
+        save_calibration(path, HandEyeCalibration(setup, np.asarray(T), {"method": "ground truth"}))
+        return path
+
+    return make

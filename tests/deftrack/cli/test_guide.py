@@ -1,0 +1,302 @@
+"""deftrack-guide end to end on synthetic scenes with known geometry: dry runs, the simulated robot, the
+real ur_rtde client against the UR controller emulator, faults and bad input."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from deftrack.cli.guide import main
+from deftrack.config import Config
+from deftrack.guide import run_guide
+from deftrack.synthetic.scene import SceneSpec
+from deftrack.transforms import invert
+from robot.factory import tcp_transform
+from robot.sim import SimRobot
+from tests.deftrack.cli.conftest import distance_to_polyline_m
+
+SLANTED = SceneSpec(width=640, height=480, groove="line", groove_angle_deg=15.0, groove_depth_m=0.010, seed=11)
+
+
+def run_cli(argv, capsys):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+class HeldSim:
+    """A robot factory that hands out one SimRobot and keeps it, so a test can read what it did."""
+
+    def __init__(self, fault: tuple[str, float] | None = None):
+        self.robot: SimRobot | None = None
+        self.fault = fault
+
+    def __call__(self, cfg, backend=None, host=None):
+        self.robot = SimRobot(cfg)
+        if self.fault is not None:
+            kind, at_s = self.fault
+            getattr(self.robot, f"inject_{kind}")(at_s)
+        return self.robot
+
+
+def test_dry_run_json_path_within_1p5_mm_of_the_true_groove(make_recording, make_calibration, tmp_path, capsys):
+    rec, truth = make_recording(SLANTED, n_frames=4)
+    calib = make_calibration(truth.T_base_camera)
+    code, out, err = run_cli([rec, "--calibration", calib, "--json", "--runs-dir", tmp_path / "runs"], capsys)
+    assert code == 0, err
+    lines = out.strip().splitlines()
+    assert len(lines) == 1
+    doc = json.loads(lines[0])
+    assert doc["executed"] is False and doc["task"] == "cut" and doc["frame"] == 3
+    names = [p["name"] for p in doc["poses"]]
+    assert names[:2] == ["approach", "start"] and names[-2:] == ["end", "retreat"]
+    assert set(names[2:-2]) == {"path"} and len(names) > 10
+    assert all(c["ok"] for c in doc["checks"]) and {c["name"] for c in doc["checks"]} >= {
+        "workspace", "table", "speed", "reach", "joint_limits", "start_distance"}
+    path = np.array(doc["path_base_m"])
+    err_m = distance_to_polyline_m(path, truth.centerline_base_m)
+    assert err_m.mean() < 0.0015, f"mean {err_m.mean() * 1000:.2f} mm"
+    # The path spans the groove across the sponge top (0.12 m along the sponge, 15 deg slant).
+    assert np.linalg.norm(path[-1] - path[0]) > 0.09
+    # The cut runs cut_depth_m below the surface along the tool z (into the object).
+    start = np.array(doc["poses"][1]["pose"][:3])
+    assert distance_to_polyline_m(start[None] + [0, 0, 0.010], truth.centerline_base_m)[0] < 0.002
+
+
+def test_dry_run_moves_nothing_and_prints_a_table(make_recording, make_calibration, tmp_path, capsys):
+    rec, truth = make_recording(SLANTED, n_frames=3)
+    held = HeldSim()
+    run = run_guide(str(rec), Config(), make_calibration(truth.T_base_camera), runs_dir=tmp_path, robot_factory=held)
+    assert run.ok and not run.executed and run.outcome == "dry_run"
+    assert len(held.robot.trajectory.t_s) == 0, "a dry run must not move the robot"
+    code, out, _ = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--runs-dir", tmp_path],
+                           capsys)
+    assert code == 0
+    assert "approach" in out and "retreat" in out and "[  ok] reach" in out and "nothing moved" in out
+
+
+def test_execute_mark_on_sim_tcp_within_2_mm_of_the_true_groove(make_recording, make_calibration, tmp_path):
+    rec, truth = make_recording(SLANTED, n_frames=3)
+    held = HeldSim()
+    run = run_guide(str(rec), Config(), make_calibration(truth.T_base_camera), task="mark", execute=True,
+                    runs_dir=tmp_path, robot_factory=held)
+    assert run.ok and run.executed and run.outcome == "done", run.message
+    xyz = held.robot.trajectory.xyz_m
+    on_surface = np.abs(xyz[:, 2] - truth.sponge_top_z_m) < 0.0005
+    assert on_surface.sum() > 100
+    err_m = distance_to_polyline_m(xyz[on_surface], truth.centerline_base_m)
+    assert err_m.max() < 0.002, f"max {err_m.max() * 1000:.2f} mm"
+    assert err_m.mean() < 0.0015
+    # It ends at the retreat pose, above the end of the groove.
+    assert np.allclose(xyz[-1], run.trajectory.poses[-1][1][:3, 3], atol=1e-4)
+
+
+def test_eye_in_hand_calibration_gives_the_same_path(make_recording, make_calibration, tmp_path):
+    rec, truth = make_recording(SLANTED, n_frames=2)
+    cfg = Config()
+    sim = SimRobot(cfg.robot)
+    sim.connect()
+    T_base_flange = sim.get_tcp_pose() @ invert(tcp_transform(cfg.robot))
+    # The camera rides on the flange: T_flange_camera = T_flange_base @ T_base_camera.
+    calib = make_calibration(invert(T_base_flange) @ truth.T_base_camera, setup="eye_in_hand")
+    run = run_guide(str(rec), cfg, calib, runs_dir=tmp_path, robot_factory=HeldSim())
+    assert run.ok
+    assert np.allclose(run.T_base_camera, truth.T_base_camera, atol=1e-9)
+    assert distance_to_polyline_m(run.path_base_m, truth.centerline_base_m).mean() < 0.0015
+
+
+def test_protective_stop_mid_path_on_sim_is_reported(make_recording, make_calibration, tmp_path):
+    rec, truth = make_recording(SLANTED, n_frames=2)
+    held = HeldSim(fault=("protective_stop", 2.0))
+    run = run_guide(str(rec), Config(), make_calibration(truth.T_base_camera), execute=True,
+                    runs_dir=tmp_path, robot_factory=held)
+    assert run.executed and not run.ok and run.outcome == "stopped"
+    assert "protective stop" in run.message
+    assert held.robot.trajectory.t_s[-1] < 2.1
+    record = json.loads(open(run.record_path).read())
+    assert record["outcome"] == "stopped" and record["executed"] is True
+
+
+def test_target_outside_the_workspace_moves_nothing_and_names_the_waypoint(make_recording, make_calibration,
+                                                                           tmp_path):
+    rec, truth = make_recording(SLANTED, n_frames=2)
+    cfg = Config()
+    cfg.safety.workspace_max_m = (0.8, 0.8, 0.06)  # the approach, 5 cm above the surface, is above this
+    held = HeldSim()
+    run = run_guide(str(rec), cfg, make_calibration(truth.T_base_camera), execute=True, runs_dir=tmp_path,
+                    robot_factory=held)
+    assert not run.ok and not run.executed and run.outcome == "checks_failed"
+    failed = {c.name: c.detail for c in run.checks if not c.ok}
+    assert set(failed) == {"workspace"}
+    assert "waypoint 0 (approach)" in failed["workspace"] and "above the workspace maximum" in failed["workspace"]
+    assert len(held.robot.trajectory.t_s) == 0
+
+
+def test_target_out_of_reach_moves_nothing(make_recording, make_calibration, tmp_path, capsys):
+    far = SceneSpec(width=640, height=480, groove="line", groove_depth_m=0.01, sponge_center_xy_m=(1.2, 0.0))
+    rec, truth = make_recording(far, n_frames=2)
+    cfg_path = tmp_path / "cell.yaml"
+    cfg_path.write_text("safety:\n  workspace_min_m: [-2, -2, -0.05]\n  workspace_max_m: [2, 2, 1]\n"
+                        "  max_start_distance_m: 2.0\n")
+    code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--config", cfg_path,
+                              "--execute", "--json", "--runs-dir", tmp_path / "runs"], capsys)
+    assert code == 1
+    doc = json.loads(out)
+    assert doc["executed"] is False
+    failed = {c["name"]: c["detail"] for c in doc["checks"] if not c["ok"]}
+    assert "reach" in failed and "waypoint" in failed["reach"]
+
+
+def test_no_deformation_found_moves_nothing_and_says_so(make_recording, make_calibration, tmp_path, capsys):
+    flat = SceneSpec(width=640, height=480, groove="none", seed=5)
+    rec, truth = make_recording(flat, n_frames=2)
+    code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--execute",
+                              "--runs-dir", tmp_path], capsys)
+    assert code == 1
+    assert "no deformation found in frame 1" in out and "nothing moves" in out
+
+
+def test_missing_and_invalid_calibration_are_one_line_errors(make_recording, tmp_path, capsys):
+    rec, _ = make_recording(SLANTED, n_frames=1)
+    code, out, err = run_cli([rec, "--calibration", tmp_path / "nope.yaml", "--runs-dir", tmp_path], capsys)
+    assert code == 2 and out == ""
+    assert err.strip().count("\n") == 0 and "nope.yaml: calibration file not found" in err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("setup: eye_to_hand\nT_base_camera: [[1, 0, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n")
+    code, out, err = run_cli([rec, "--calibration", bad, "--runs-dir", tmp_path], capsys)
+    assert code == 2 and "bad.yaml: T_base_camera: rotation part is not orthonormal" in err
+    wrong = tmp_path / "wrong.yaml"
+    wrong.write_text("setup: eye_on_hand\n")
+    code, out, err = run_cli([rec, "--calibration", wrong, "--runs-dir", tmp_path], capsys)
+    assert code == 2 and "setup: expected 'eye_to_hand' or 'eye_in_hand'" in err
+    code, out, err = run_cli([rec, "--runs-dir", tmp_path], capsys)
+    assert code == 2 and "--calibration: required" in err
+    code, out, err = run_cli([rec, "--calibration", bad, "--frame", "x", "--runs-dir", tmp_path], capsys)
+    assert code == 2 and "--frame" in err
+
+
+def test_run_record_is_complete_and_atomic(make_recording, make_calibration, tmp_path):
+    import hashlib
+
+    rec, truth = make_recording(SLANTED, n_frames=2)
+    calib = make_calibration(truth.T_base_camera)
+    runs = tmp_path / "runs"
+    run = run_guide(str(rec), Config(), calib, runs_dir=runs, robot_factory=HeldSim())
+    files = list(runs.iterdir())
+    assert [f.name for f in files] == [run.record_path.split("/")[-1]], "no temporary files left behind"
+    record = json.loads(files[0].read_text())
+    assert record["calibration"]["sha256"] == hashlib.sha256(calib.read_bytes()).hexdigest()
+    assert record["config"]["trajectory"]["task"] == "cut"
+    assert record["tracker_result"]["found"] is True
+    assert record["poses"] and record["checks"] and record["executed"] is False
+    assert np.allclose(record["T_base_camera"], truth.T_base_camera, atol=1e-8)
+
+
+# ---- the real ur_rtde client against the UR controller emulator (a separate process) -------------------
+
+@pytest.fixture
+def emulator():
+    from robot.emulator.process import EmulatorProcess
+
+    cfg = Config()
+    with EmulatorProcess(host="127.0.0.41", start_joints=cfg.robot.sim_start_joints, control_port=30141) as emu:
+        yield emu
+
+
+@pytest.mark.timeout(120)
+def test_execute_through_the_emulator_with_the_real_ur_rtde_client(make_recording, make_calibration, tmp_path,
+                                                                   emulator):
+    rec, truth = make_recording(SLANTED, n_frames=2)
+    cfg = Config()
+    cfg.trajectory.cut_speed_mps = 0.05
+    run = run_guide(str(rec), cfg, make_calibration(truth.T_base_camera), task="mark", execute=True,
+                    robot_backend="ur", host=emulator.host, runs_dir=tmp_path)
+    assert run.ok and run.outcome == "done", run.message
+    samples = np.array([s for m in emulator.motions() for s in m["samples"]])
+    xyz = samples[:, 1:4]
+    on_surface = np.abs(xyz[:, 2] - truth.sponge_top_z_m) < 0.0005
+    assert on_surface.sum() > 50
+    err_m = distance_to_polyline_m(xyz[on_surface], truth.centerline_base_m)
+    assert err_m.max() < 0.002, f"max {err_m.max() * 1000:.2f} mm"
+
+
+@pytest.mark.timeout(120)
+def test_protective_stop_through_the_emulator(make_recording, make_calibration, tmp_path, emulator, capsys):
+    rec, truth = make_recording(SLANTED, n_frames=2)
+    emulator.inject_protective_stop(at_fraction=0.5)
+    code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--robot", "ur",
+                              "--host", emulator.host, "--execute", "--json", "--runs-dir", tmp_path], capsys)
+    assert code == 1
+    doc = json.loads(out)
+    assert doc["executed"] is True and doc["outcome"] == "stopped" and "protective" in doc["message"]
+
+
+@pytest.mark.timeout(120)
+def test_dropped_connection_through_the_emulator(make_recording, make_calibration, tmp_path, emulator):
+    import threading
+
+    rec, truth = make_recording(SLANTED, n_frames=2)
+
+    def drop_when_moving():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if emulator.state().get("moving"):
+                time.sleep(0.3)
+                emulator.drop_connections(refuse_s=2.0)
+                return
+            time.sleep(0.05)
+
+    dropper = threading.Thread(target=drop_when_moving, daemon=True)
+    dropper.start()
+    try:
+        run = run_guide(str(rec), Config(), make_calibration(truth.T_base_camera), execute=True,
+                        robot_backend="ur", host=emulator.host, runs_dir=tmp_path)
+        outcome, message = run.outcome, run.message
+    except Exception as exc:  # a lost connection may also surface as a robot error
+        outcome, message = "error", str(exc)
+    dropper.join(5)
+    assert outcome in ("stopped", "error")
+    assert "connection" in message.lower()
+
+
+@pytest.mark.timeout(60)
+def test_robot_unreachable_is_a_clear_error(make_recording, make_calibration, tmp_path, capsys):
+    rec, truth = make_recording(SLANTED, n_frames=1)
+    code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--robot", "ur",
+                              "--host", "127.0.0.59", "--execute", "--runs-dir", tmp_path], capsys)
+    assert code == 2 and out == ""
+    assert "127.0.0.59" in err and err.strip().count("\n") == 0
+
+
+@pytest.mark.timeout(120)
+def test_ctrl_c_during_a_move_stops_the_arm(make_recording, make_calibration, tmp_path, emulator):
+    rec, truth = make_recording(SLANTED, n_frames=2)
+    cmd = [sys.executable, "-c", "import sys; from deftrack.cli.guide import main; sys.exit(main())",
+           str(rec), "--calibration", str(make_calibration(truth.T_base_camera)), "--robot", "ur",
+           "--host", emulator.host, "--execute", "--runs-dir", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not emulator.state().get("moving"):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the arm never started moving"
+            time.sleep(0.05)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    names = [c["name"] for c in emulator.commands()]
+    assert "stopl" in names
+    assert not emulator.state()["moving"]
+    last = emulator.motions()[-1]
+    assert last["end_reason"] in ("stopl", "program_stopped")

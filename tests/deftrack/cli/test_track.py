@@ -1,0 +1,116 @@
+"""deftrack-track on recordings of synthetic scenes: JSON lines, output files, summaries and errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from deftrack.cli.track import main
+from deftrack.synthetic.scene import SceneSpec, render
+
+SLANTED = SceneSpec(width=640, height=480, groove="line", groove_angle_deg=-30.0, groove_depth_m=0.010, seed=2)
+
+
+def run_cli(argv, capsys):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def mean_px_error(line_px: np.ndarray, truth_px: np.ndarray) -> float:
+    """Mean distance (px) from the line points to the true groove's bottom polyline in the image."""
+    from tests.deftrack.cli.conftest import distance_to_polyline_m
+
+    pad = lambda a: np.column_stack([a, np.zeros(len(a))])  # noqa: E731
+    return float(distance_to_polyline_m(pad(line_px), pad(truth_px)).mean())
+
+
+def test_json_lines_one_object_per_frame(make_recording, capsys):
+    rec, truth = make_recording(SLANTED, n_frames=5)
+    code, out, err = run_cli([rec, "--json"], capsys)
+    assert code == 0, err
+    docs = [json.loads(line) for line in out.strip().splitlines()]
+    assert [d["frame"] for d in docs] == [0, 1, 2, 3, 4]
+    for d in docs:
+        assert {"frame", "stamp_s", "found", "confidence", "aoi_px", "line_px", "depth_m", "line_camera_m"} <= set(d)
+    assert docs[0]["found"] is False  # frame 0 is before the press
+    last = docs[-1]
+    assert last["found"] is True and len(last["aoi_px"]) == 4
+    line = np.array(last["line_px"])
+    assert len(line) == len(last["depth_m"]) == len(last["line_camera_m"])
+    assert mean_px_error(line, truth.bottom_px) < 1.5
+    # At least one point per AOI row the line spans.
+    rows = np.round(line[:, 1]).astype(int)
+    assert len(set(rows)) >= rows.max() - rows.min()
+    z = np.array(last["line_camera_m"])[:, 2]
+    assert np.allclose(z, last["depth_m"], atol=1e-4)
+    assert last["stamp_s"] == pytest.approx(4 / 30.0, abs=1e-3)
+
+
+def test_paper_mode_from_the_command_line(make_recording, capsys):
+    vertical = SceneSpec(width=640, height=480, groove="line", groove_angle_deg=0.0, groove_depth_m=0.010, seed=4)
+    rec, truth = make_recording(vertical, n_frames=1)
+    code, out, err = run_cli([rec, "--json", "--mode", "paper"], capsys)
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["mode"] == "paper" and doc["found"] is True
+    u = np.array(doc["line_px"])[:, 0]
+    assert np.ptp(u) == 0  # the paper's vertical line
+    assert abs(u[0] - truth.bottom_px[:, 0].mean()) < 2.0
+
+
+def test_out_dir_has_annotated_frames_video_csv_and_jsonl(make_recording, tmp_path, capsys):
+    rec, truth = make_recording(SLANTED, n_frames=3)
+    out_dir = tmp_path / "out"
+    code, out, err = run_cli([rec, "--out", out_dir], capsys)
+    assert code == 0, err
+    assert "frames: 3" in out and "deformation found in" in out
+    pngs = sorted((out_dir / "frames").glob("*.png"))
+    assert [p.name for p in pngs] == ["frame_000000.png", "frame_000001.png", "frame_000002.png"]
+    import cv2
+
+    img = cv2.imread(str(pngs[-1]))[:, :, ::-1]
+    # The fitted line is drawn in green on the true groove.
+    u, v = np.round(truth.bottom_px[len(truth.bottom_px) // 2]).astype(int)
+    patch = img[v - 3:v + 4, u - 3:u + 4].reshape(-1, 3)
+    assert ((patch[:, 1] > 180) & (patch[:, 0] < 80) & (patch[:, 2] < 80)).any()
+    assert (out_dir / "tracks.mp4").stat().st_size > 1000
+    rows = list(csv.DictReader(open(out_dir / "tracks.csv")))
+    assert [int(r["frame"]) for r in rows] == [0, 1, 2] and rows[-1]["found"] == "1"
+    assert len((out_dir / "tracks.jsonl").read_text().strip().splitlines()) == 3
+    assert not list(out_dir.glob(".*tmp*"))
+
+
+def test_missing_and_corrupt_recordings_are_one_line_errors(tmp_path, capsys):
+    code, out, err = run_cli([tmp_path / "nope.bag"], capsys)
+    assert code == 2 and out == "" and "nope.bag" in err and err.count("\n") == 1
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"this is not a bag" * 100)
+    code, out, err = run_cli([junk], capsys)
+    assert code == 2 and "junk.bag" in err and err.count("\n") == 1 and "Traceback" not in err
+    code, out, err = run_cli([junk, "--config", tmp_path / "missing.yaml"], capsys)
+    assert code == 2 and "missing.yaml: config file not found" in err
+
+
+def test_all_zero_depth_is_an_error(tmp_path, capsys):
+    from deftrack.synthetic.write_rosbag import write_ros2_bag
+
+    frames = []
+    for i in range(2):
+        f = render(SLANTED, index=i).frame
+        f.depth[:] = 0
+        frames.append(f)
+    write_ros2_bag(tmp_path / "zero", frames)
+    code, out, err = run_cli([tmp_path / "zero"], capsys)
+    assert code == 2 and "depth is zero everywhere" in err
+
+
+def test_bad_config_value_names_the_key(make_recording, tmp_path, capsys):
+    rec, _ = make_recording(SLANTED, n_frames=1)
+    cfg = tmp_path / "cell.yaml"
+    cfg.write_text("detection:\n  min_area_px: 0\n")
+    code, out, err = run_cli([rec, "--config", cfg], capsys)
+    assert code == 2 and "cell.yaml: detection.min_area_px must be >= 1" in err
