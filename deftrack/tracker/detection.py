@@ -2,9 +2,10 @@
 
 Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated copy
 (about 160 px wide), clean it with morphology, take the connected components above ``min_area_px``,
-pick the target, then redo the threshold at full resolution inside the target's box only. The AOI mask
-is the target's outline with its holes filled (a shaded groove must not cut the object apart), eroded by
-``edge_erode_px`` to drop flying pixels at the outline, and restricted to pixels with valid depth.
+pick the target, then redo the threshold at full resolution inside the target's box only. White parts
+within two coarse pixels of each other count as one object (a shaded groove must not cut it apart).
+The AOI mask is the convex hull of the target's white pixels, eroded by ``edge_erode_px`` to drop
+flying pixels at the outline, and restricted to pixels with valid depth.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from deftrack.tracker.config import DetectionConfig
 
 #: Width of the decimated image the coarse detection runs on (pixels).
 COARSE_WIDTH_PX = 160
+_GROUP_KERNEL = np.ones((5, 5), np.uint8)
 
 
 @dataclass
@@ -65,8 +67,11 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     small = cv2.resize(color_rgb, (ws, hs), interpolation=cv2.INTER_NEAREST) if step > 1 else color_rgb
     sx, sy = W / ws, H / hs
     coarse = _white_mask(small, cfg, max(1, round(cfg.morph_kernel_px / step)))
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(coarse, connectivity=8)
-    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * (sx * sy)
+    # Parts of one object split by a shaded groove are grouped by a small dilation.
+    grouped = cv2.dilate(coarse, _GROUP_KERNEL)
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(grouped, connectivity=8)
+    white = coarse > 0
+    areas = np.bincount(labels[white], minlength=n)[1:].astype(np.float64) * (sx * sy)
     ok = np.flatnonzero(areas >= cfg.min_area_px) + 1
     if ok.size == 0:
         biggest = int(areas.max()) if areas.size else 0
@@ -82,25 +87,22 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     x0, y0 = max(0, int(x * sx) - pad), max(0, int(y * sy) - pad)
     x1, y1 = min(W, int((x + w) * sx) + pad), min(H, int((y + h) * sy) + pad)
     fine = _white_mask(color_rgb[y0:y1, x0:x1], cfg, cfg.morph_kernel_px)
-    nf, flabels = cv2.connectedComponents(fine, connectivity=8)
-    if nf <= 1:
-        return "the white object vanished at full resolution"
-    # The full-resolution component that overlaps the coarse target most is the target.
     ys = np.minimum((np.arange(y0, y1) / sy).astype(np.int64), hs - 1)
     xs = np.minimum((np.arange(x0, x1) / sx).astype(np.int64), ws - 1)
-    coarse_target = labels[ys][:, xs] == target
-    votes = np.bincount(flabels[coarse_target], minlength=nf)
-    votes[0] = 0
-    obj = (flabels == int(np.argmax(votes))).astype(np.uint8)
-
-    contours, _ = cv2.findContours(obj, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    filled = np.zeros_like(obj)
-    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
-    bx, by, bw, bh = cv2.boundingRect(filled)
+    fine[labels[ys][:, xs] != target] = 0
+    contours, _ = cv2.findContours(fine, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return "the white object vanished at full resolution"
+    # The AOI is the convex hull of the object's white parts: a box-shaped object's top face, including
+    # a groove that is too shaded to pass as white.
+    hull = cv2.convexHull(np.concatenate(contours))
+    filled = np.zeros_like(fine)
+    cv2.fillConvexPoly(filled, hull, 1)
+    bx, by, bw, bh = cv2.boundingRect(hull)
     filled = filled[by:by + bh, bx:bx + bw]
     k = _kernel(2 * cfg.edge_erode_px + 1)
     if k is not None:
-        filled = cv2.erode(filled, k)
+        filled = cv2.erode(filled, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
     X0, Y0 = x0 + bx, y0 + by
     d = depth[Y0:Y0 + bh, X0:X0 + bw]
     aoi = filled.astype(bool) & (d > 0)

@@ -16,7 +16,7 @@ position of the maximum along it. The errors of a maximum are along its scan lin
    from the line's inliers by re-fitting on the points within the threshold. The degree is chosen by
    a robust BIC: ``sum(min(r^2, thr^2)) / sigma^2 + (degree + 1) * ln(n)`` over all maxima, with
    ``sigma`` the inlier residual scale of the most flexible fit (at least 0.5 px); a curve must also
-   deviate from the straight line by at least 1 px somewhere along the span.
+   deviate from the straight line by at least 2 px somewhere along the span.
    ``curve="spline"`` fits a smoothing spline (GCV) to the inliers of that best polynomial instead.
 """
 
@@ -32,7 +32,7 @@ from deftrack.tracker.config import TrackerConfig
 #: Residual scale floor for the curve criterion (sub-pixel maxima wobble by about this much), and the
 #: least deviation from the straight line, over the span, for a curve to count as one.
 _SIGMA_FLOOR_PX = 0.5
-_MIN_SAGITTA_PX = 1.0
+_MIN_SAGITTA_PX = 2.0
 
 
 @dataclass
