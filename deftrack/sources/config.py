@@ -64,7 +64,11 @@ class SourceConfig:
     info_topic: str = ""
     depth_info_topic: str = ""
     pair_tolerance_s: float = 0.02
+    #: Step (m) in which float depth images (32FC1, metres) are stored as uint16: 0.1 mm covers 0..6.5 m.
+    float_depth_scale_m: float = 0.0001
 
     def __post_init__(self) -> None:
         if not 0.0 < self.pair_tolerance_s <= 1.0:
             raise ValueError(f"pair_tolerance_s must be in (0, 1], got {self.pair_tolerance_s}")
+        if not 0.0 < self.float_depth_scale_m <= 0.01:
+            raise ValueError(f"float_depth_scale_m must be in (0, 0.01], got {self.float_depth_scale_m}")

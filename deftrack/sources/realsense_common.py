@@ -1,0 +1,68 @@
+"""Conversions between pyrealsense2 objects and ours (callers import pyrealsense2; this module does not
+at import time)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from deftrack.frames import Intrinsics
+
+#: rs.distortion names -> ours.
+_MODEL_FROM_RS = {
+    "none": "none",
+    "brown_conrady": "brown_conrady",
+    "inverse_brown_conrady": "inverse_brown_conrady",
+    "modified_brown_conrady": "modified_brown_conrady",
+    "kannala_brandt4": "kannala_brandt4",
+    "ftheta": "ftheta",
+}
+
+#: colour formats we convert to RGB (rs.format names).
+COLOR_FORMATS = ("rgb8", "bgr8", "rgba8", "bgra8", "yuyv")
+
+
+def intrinsics_from_rs(intr: object) -> Intrinsics:
+    """rs.intrinsics -> :class:`Intrinsics`."""
+    model = _MODEL_FROM_RS.get(str(intr.model).split(".")[-1], "none")
+    return Intrinsics(
+        int(intr.width), int(intr.height), float(intr.fx), float(intr.fy), float(intr.ppx), float(intr.ppy),
+        model, tuple(float(c) for c in intr.coeffs),
+    )
+
+
+def intrinsics_to_rs(intr: Intrinsics) -> object:
+    """:class:`Intrinsics` -> rs.intrinsics."""
+    import pyrealsense2 as rs
+
+    out = rs.intrinsics()
+    out.width, out.height = intr.width, intr.height
+    out.fx, out.fy, out.ppx, out.ppy = intr.fx, intr.fy, intr.ppx, intr.ppy
+    name = "brown_conrady" if intr.model == "plumb_bob" else intr.model
+    out.model = getattr(rs.distortion, name)
+    out.coeffs = list(intr.coeffs)
+    return out
+
+
+def extrinsics_to_matrix(ext: object) -> np.ndarray:
+    """rs.extrinsics (rotation column-major) -> (4, 4) ``T_to_from``."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(ext.rotation, dtype=float).reshape(3, 3).T
+    T[:3, 3] = ext.translation
+    return T
+
+
+def color_to_rgb(data: np.ndarray, fmt: str) -> np.ndarray:
+    """A colour frame's pixels in rs.format ``fmt`` -> (H, W, 3) uint8 RGB (a copy)."""
+    if fmt == "rgb8":
+        return np.array(data, dtype=np.uint8, copy=True)
+    if fmt == "bgr8":
+        return np.ascontiguousarray(data[:, :, ::-1])
+    if fmt == "rgba8":
+        return np.ascontiguousarray(data[:, :, :3])
+    if fmt == "bgra8":
+        return np.ascontiguousarray(data[:, :, 2::-1])
+    if fmt == "yuyv":
+        import cv2
+
+        return cv2.cvtColor(np.ascontiguousarray(data), cv2.COLOR_YUV2RGB_YUYV)
+    raise ValueError(f"colour format {fmt!r} is not supported, expected one of {', '.join(COLOR_FORMATS)}")
