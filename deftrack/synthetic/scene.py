@@ -31,6 +31,7 @@ import numpy as np
 from deftrack.deproject import pixel_rays, project_points
 from deftrack.frames import Intrinsics, RGBDFrame, d415_intrinsics
 from deftrack.synthetic.scene_geometry import Box, Groove, cast_box, cast_table
+from deftrack.tracker.fitting import image_angle_deg
 from deftrack.transforms import apply, check_transform, invert, make_transform
 
 #: D415 stereo depth noise model: subpixel disparity error and baseline.
@@ -205,10 +206,7 @@ class GroundTruth:
         """Angle of the bottom line's chord in the image, from the vertical axis (like TrackResult)."""
         if self.kind == "none" or len(self.bottom_px) < 2:
             return None
-        d = self.bottom_px[-1] - self.bottom_px[0]
-        if d[1] < 0 or (d[1] == 0 and d[0] < 0):
-            d = -d
-        return float(np.degrees(np.arctan2(d[0], d[1])))
+        return image_angle_deg(self.bottom_px)
 
     def to_dict(self) -> dict:
         r = lambda a: np.round(np.asarray(a, dtype=float), 6).tolist()  # noqa: E731

@@ -33,6 +33,9 @@ from deftrack.tracker.config import TrackerConfig
 #: least deviation from the straight line, over the span, for a curve to count as one.
 _SIGMA_FLOOR_PX = 0.5
 _MIN_SAGITTA_PX = 2.0
+#: Adaptive RANSAC: hypotheses are drawn in chunks until one all-inlier sample is this likely.
+RANSAC_CONFIDENCE = 0.999
+RANSAC_CHUNK = 32
 
 
 @dataclass
@@ -147,6 +150,8 @@ def best_scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, fl
     if scan in ("rows", "columns"):
         return scan_maxima(defo, origin_px, scan, floor_m, half_window_px)
     by_rows = scan_maxima(defo, origin_px, "rows", floor_m, half_window_px)
+    if by_rows.t.size >= defo.shape[1]:
+        return by_rows  # more maxima than there are columns: columns cannot do better
     by_cols = scan_maxima(defo, origin_px, "columns", floor_m, half_window_px)
     return by_cols if by_cols.t.size > by_rows.t.size else by_rows
 
@@ -168,22 +173,44 @@ class Poly:
         return self._vander(np.asarray(t, dtype=np.float64), self.degree) @ self.coef
 
 
+def ransac_rounds_needed(inlier_fraction: float, sample_size: int, confidence: float = RANSAC_CONFIDENCE) -> float:
+    """Hypotheses needed to draw one all-inlier sample with ``confidence`` (the adaptive RANSAC bound)."""
+    good = inlier_fraction**sample_size
+    if good >= 1.0:
+        return 0.0
+    if good <= 0.0:
+        return float("inf")
+    return float(np.log(1.0 - confidence) / np.log(1.0 - good))
+
+
 def _ransac_line(t: np.ndarray, s: np.ndarray, iterations: int, thr: float,
                  rng: np.random.Generator) -> np.ndarray | None:
-    """Inlier mask of the best line ``s = a t + b`` by RANSAC then least squares."""
+    """Inlier mask of the best line ``s = a t + b``: adaptive RANSAC (at most ``iterations`` pairs, in
+    chunks, stopping once the best line's support makes a better one unlikely), then least squares."""
     n = t.size
-    i = rng.integers(0, n, iterations)
-    j = rng.integers(0, n, iterations)
-    dt = t[j] - t[i]
-    ok = dt != 0
-    if not ok.any():
+    best_score, best_res = -np.inf, None
+    done, needed = 0, float(iterations)
+    while done < min(iterations, needed):
+        k = min(RANSAC_CHUNK, iterations - done)
+        i = rng.integers(0, n, k)
+        j = rng.integers(0, n, k)
+        done += k
+        dt = t[j] - t[i]
+        ok = dt != 0
+        if not ok.any():
+            continue
+        i, j, dt = i[ok], j[ok], dt[ok]
+        a = (s[j] - s[i]) / dt
+        b = s[i] - a * t[i]
+        res = np.abs(s[None, :] - (a[:, None] * t[None, :] + b[:, None]))
+        score = (res < thr).sum(axis=1) - 1e-3 * np.minimum(res, thr).sum(axis=1) / thr
+        c = int(np.argmax(score))
+        if score[c] > best_score:
+            best_score, best_res = float(score[c]), res[c]
+            needed = ransac_rounds_needed(float(np.count_nonzero(best_res < thr)) / n, 2)
+    if best_res is None:
         return None
-    i, j, dt = i[ok], j[ok], dt[ok]
-    a = (s[j] - s[i]) / dt
-    b = s[i] - a * t[i]
-    res = np.abs(s[None, :] - (a[:, None] * t[None, :] + b[:, None]))
-    score = (res < thr).sum(axis=1) - 1e-3 * np.minimum(res, thr).sum(axis=1) / thr
-    inl = res[int(np.argmax(score))] < thr
+    inl = best_res < thr
     for _ in range(2):
         if inl.sum() < 2:
             return None

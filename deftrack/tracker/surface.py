@@ -2,8 +2,9 @@
 
 A plane ``n . X = dist`` seen by a pinhole camera has inverse depth linear in the normalised image
 coordinates: ``1 / z = a * x + b * y + c`` with ``(a, b, c) = n / dist``. So the fit is linear least
-squares in ``w = 1 / z`` over subsampled AOI pixels: RANSAC on 3-point samples (inliers within
-``surface_inlier_m`` in depth), then least squares on the inliers, twice. The groove is a minority of
+squares in ``w = 1 / z`` over subsampled AOI pixels: adaptive RANSAC on 3-point samples (at most
+``surface_iterations``; inliers within ``surface_inlier_m`` in depth), then least squares on the
+inliers, twice. The groove is a minority of
 the top face, so it falls out as outliers; it is one-sided (deeper), which RANSAC handles.
 """
 
@@ -14,9 +15,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from deftrack.tracker.fitting import ransac_rounds_needed
+
 #: Points the surface fit uses (subsampled on a grid), and the subset RANSAC scores hypotheses on.
 FIT_POINTS = 1500
 SCORE_POINTS = 300
+_CHUNK = 16
 
 
 @dataclass
@@ -70,13 +74,24 @@ def fit_plane(xn: np.ndarray, yn: np.ndarray, z_m: np.ndarray, inlier_m: float, 
     z_med = float(np.median(z_m))
     thr_w = inlier_m / (z_med * z_med)
     score = rng.integers(0, m, size=min(SCORE_POINTS, m))
-    picks = rng.integers(0, m, size=(iterations, 3))
-    params, ok = _solve3(A[picks], w[picks])
-    params = params[ok]
-    if params.shape[0] == 0:
+    A_s, w_s = A[score], w[score]
+    best, best_count = None, -1
+    done, needed = 0, float(iterations)
+    while done < min(iterations, needed):
+        k = min(_CHUNK, iterations - done)
+        picks = rng.integers(0, m, size=(k, 3))
+        done += k
+        params, ok = _solve3(A[picks], w[picks])
+        params = params[ok]
+        if params.shape[0] == 0:
+            continue
+        counts = (np.abs(A_s @ params.T - w_s[:, None]) < thr_w).sum(axis=0)
+        c = int(np.argmax(counts))
+        if counts[c] > best_count:
+            best, best_count = params[c], int(counts[c])
+            needed = ransac_rounds_needed(best_count / score.size, 3)
+    if best is None:
         return None
-    res = np.abs(A[score] @ params.T - w[score, None])
-    best = params[int(np.argmax((res < thr_w).sum(axis=0)))]
     for _ in range(2):
         inl = np.abs(A @ best - w) < thr_w
         if inl.sum() < 3:

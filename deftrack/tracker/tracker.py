@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from deftrack.deproject import deproject_pixels, pixel_rays
+from deftrack.errors import DeftrackError
 from deftrack.frames import Intrinsics, RGBDFrame
 from deftrack.tracker.config import DetectionConfig, TrackerConfig
 from deftrack.tracker.detection import Detection, detect_object
@@ -106,6 +107,11 @@ def _pixels_in_box(uv: np.ndarray, det: Detection) -> tuple[np.ndarray, np.ndarr
 def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
          smoother: LineSmoother | None) -> TrackResult:
     clock = _Clock()
+    if frame.color_rgb.shape[:2] != frame.depth.shape[:2] or not frame.aligned:
+        raise DeftrackError(
+            f"frame {frame.index}: the tracker needs depth aligned to colour pixel for pixel, got colour "
+            f"{frame.color_rgb.shape[1]}x{frame.color_rgb.shape[0]} and depth "
+            f"{frame.depth.shape[1]}x{frame.depth.shape[0]} (aligned={frame.aligned})")
     res = TrackResult(frame=frame.index, stamp_s=frame.stamp_s, mode=tcfg.mode, found=False)
     det = detect_object(frame.color_rgb, frame.depth, dcfg)
     clock.lap("detect")

@@ -195,3 +195,28 @@ def test_no_object_gives_a_reason() -> None:
     frame.color_rgb[:] = 60
     res = track_frame(frame, DET, SURFACE)
     assert not res.found and res.aoi_px is None and "no white object" in res.reason
+
+
+def test_unaligned_frame_is_refused_with_a_clear_error() -> None:
+    from deftrack.errors import DeftrackError
+
+    frame = render(SceneSpec(seed=1)).frame
+    frame.aligned = False
+    with pytest.raises(DeftrackError, match="aligned"):
+        track_frame(frame, DET, SURFACE)
+
+
+def test_tracker_reset_and_json_lines() -> None:
+    import json
+
+    from deftrack.tracker.tracker import Tracker
+
+    tracker = Tracker(DET, TrackerConfig(appear_frames=1))
+    frame = render(SceneSpec(seed=2)).frame
+    first = tracker.track(frame)
+    assert first.events == ["appeared"] and tracker.present
+    assert tracker.track(frame).events == []
+    tracker.reset()
+    assert not tracker.present and tracker.track(frame).events == ["appeared"]
+    line = json.dumps(first.to_json())
+    assert '"found": true' in line and set(first.timings_ms) >= {"detect", "surface", "maxima", "fit", "total"}

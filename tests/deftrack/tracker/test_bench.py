@@ -1,0 +1,16 @@
+"""The tracker benchmark runs end to end and prints every figure it promises (timings are not asserted)."""
+
+from __future__ import annotations
+
+import pytest
+
+from deftrack.bench import tracker as bench
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def test_benchmark_prints_stages_and_ratios(capsys) -> None:
+    assert bench.main(["--repeats", "2"]) == 0
+    out = capsys.readouterr().out
+    for text in ("640x480", "1280x720", "surface", "paper", "plain Python loop", "numpy copy", "ratios"):
+        assert text in out
