@@ -31,6 +31,8 @@ RTDE_PORT, DASHBOARD_PORT = 30004, 29999
 #: Deceleration of a stopL we issue (Ctrl-C, stop(), a fault seen here), m/s^2.
 STOP_DECEL_MPS2 = 2.0
 WATCH_PERIOD_S = 0.005
+#: Below this TCP speed (m/s) the arm counts as resting when reading back the final pose.
+RESTING_SPEED_MPS = 1e-4
 #: A blend may use at most this fraction of either neighbouring segment (the controller refuses overlaps).
 MAX_BLEND_FRACTION = 0.45
 
@@ -137,6 +139,11 @@ def build_movel_path(segments: list[PathSegment]) -> list[list[float]]:
                     if 0 <= j < len(rows)]
             row[8] = min(row[8], MAX_BLEND_FRACTION * min(gaps))
     return rows
+
+
+def _speed_norm(tcp_speed: list[float]) -> float:
+    """Norm of the translational part of ``actual_TCP_speed`` (m/s)."""
+    return math.sqrt(sum(v * v for v in tcp_speed[:3]))
 
 
 def _estimate_duration_s(start: np.ndarray, rows: list[list[float]]) -> float:
@@ -286,6 +293,15 @@ class URRobot(Robot):
         if safety not in (1, 2):
             return f"safety mode {SAFETY_MODE_NAMES.get(safety, safety)} at t={t_s:.2f} s"
         if not control.isProgramRunning():
+            # The control stream can be a few ms ahead of the receive stream: a stop that halted the
+            # program shows there shortly after.
+            deadline = time.monotonic() + 0.1
+            while time.monotonic() < deadline:
+                if receive.isEmergencyStopped():
+                    return f"emergency stop at t={t_s:.2f} s"
+                if receive.isProtectiveStopped():
+                    return f"protective stop at t={t_s:.2f} s"
+                time.sleep(WATCH_PERIOD_S)
             return f"control program stopped at t={t_s:.2f} s"
         return ""
 
@@ -372,7 +388,8 @@ class URRobot(Robot):
         while True:
             T = pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
             error_m = float(np.linalg.norm(T[:3, 3] - target))
-            if error_m <= tolerance or time.monotonic() > deadline:
+            resting = _speed_norm(receive.getActualTCPSpeed()) < RESTING_SPEED_MPS
+            if (error_m <= tolerance and resting) or time.monotonic() > deadline:
                 break
             time.sleep(WATCH_PERIOD_S)
         if error_m > tolerance:
@@ -389,7 +406,7 @@ class URRobot(Robot):
             try:
                 # Give the stop time to settle so the pose read back is where the arm rests.
                 deadline = time.monotonic() + 1.0
-                while time.monotonic() < deadline and math.fsum(abs(v) for v in receive.getActualTCPSpeed()) > 1e-4:
+                while time.monotonic() < deadline and _speed_norm(receive.getActualTCPSpeed()) > RESTING_SPEED_MPS:
                     time.sleep(WATCH_PERIOD_S)
                 T = pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
             except RuntimeError:

@@ -45,6 +45,7 @@ READY, DONE = 1, 2
 #: Deceleration of a protective or emergency stop (m/s^2 along the path, rad/s^2 for joints).
 FAULT_DECEL = 10.0
 PROGRAM_STOP_DECEL = 4.0
+PROGRAM_START_DELAY_S = 0.03
 MAX_SAMPLES = 200_000
 MAX_EVENTS = 10_000
 
@@ -59,7 +60,8 @@ class Motion:
     asynchronous: bool
     start_t: float
     end_t: float | None = None
-    end_reason: str = ""           # "done", "protective_stop", "emergency_stop", "stopl", "program_stopped"
+    #: "done", "protective_stop", "emergency_stop", "stopl", "stopj", "program_stopped", "ik_failed"
+    end_reason: str = ""
     samples: list[list[float]] = field(default_factory=list)  # [t, x, y, z, rx, ry, rz] TCP in base
     # internal
     groups: list[list[int]] = field(default_factory=list)
@@ -114,6 +116,7 @@ class Controller:
         self.remote_control = True
         self.runtime_state = RUNTIME_STOPPED
         self.program: Program | None = None
+        self._pending_program: tuple[Program, float] | None = None
         self.program_name = ""
         self.inputs: dict[str, object] = {}
         self.out_int = [0] * 48
@@ -170,33 +173,49 @@ class Controller:
 
     # ---- program life ----------------------------------------------------------------------------------
     def start_program(self, program: Program) -> str:
-        """Start an uploaded program; returns "" or why it was not started."""
+        """Accept an uploaded program; it starts PROGRAM_START_DELAY_S later (the controller compiles it
+        first, which also lets the client's "clear" reach the registers before the new script reads them).
+        Returns "" or why it will not start."""
         with self.lock:
-            reason = ""
-            if not self.remote_control:
-                reason = "robot is in local control"
-            elif self.robot_mode != ROBOT_MODES["running"]:
-                reason = f"robot mode is {self.robot_mode_name()}"
-            elif self.safety_mode != SAFETY_MODES["normal"]:
-                reason = f"safety mode is {self.safety_mode_name()}"
+            reason = self._refusal()
             if reason:
                 self.event("program_not_started", program=program.name, reason=reason)
                 return reason
             if self.runtime_state == RUNTIME_PLAYING:
                 self._stop_program("replaced by a new program")
-            self.program = program
-            self.program_name = program.name
-            self.runtime_state = RUNTIME_PLAYING
-            self.executing_cmd = False
-            self.pending_done = False
-            # A new script starts its async counters from zero, as the real control script does.
-            self.async_wr_count = 0
-            self.async_op_id = 0
-            self._write_async_progress(-1)
-            self._set_out_int(0, READY)
-            self.event("program_started", program=program.name, reg_offset_int=program.reg_offset_int,
-                       path_targets=len(program.path))
+            self._pending_program = (program, self.now() + PROGRAM_START_DELAY_S)
             return ""
+
+    def _refusal(self) -> str:
+        if not self.remote_control:
+            return "robot is in local control"
+        if self.robot_mode != ROBOT_MODES["running"]:
+            return f"robot mode is {self.robot_mode_name()}"
+        if self.safety_mode != SAFETY_MODES["normal"]:
+            return f"safety mode is {self.safety_mode_name()}"
+        return ""
+
+    def _start_pending_program(self, now: float) -> None:
+        if self._pending_program is None or now < self._pending_program[1]:
+            return
+        program = self._pending_program[0]
+        self._pending_program = None
+        reason = self._refusal()
+        if reason:
+            self.event("program_not_started", program=program.name, reason=reason)
+            return
+        self.program = program
+        self.program_name = program.name
+        self.runtime_state = RUNTIME_PLAYING
+        self.executing_cmd = False
+        self.pending_done = False
+        # A new script starts its async counters from zero, as the real control script does.
+        self.async_wr_count = 0
+        self.async_op_id = 0
+        self._write_async_progress(-1)
+        self._set_out_int(0, READY)
+        self.event("program_started", program=program.name, reg_offset_int=program.reg_offset_int,
+                   path_targets=len(program.path))
 
     def _stop_program(self, reason: str) -> None:
         if self.runtime_state != RUNTIME_PLAYING:
@@ -343,8 +362,13 @@ class Controller:
         q_prev, pose_prev = self.q.copy(), self.pose.copy()
         if run.kind == "l":
             q = self.arm.ik_tcp(pose_vector_to_matrix(point), self.q)
-            if q is not None:
-                self.q = q
+            if q is None:
+                # As on the real controller, an unreachable pose halts the program where the arm is.
+                self.event("ik_failed", pose=[float(v) for v in point])
+                self._end_motion("ik_failed")
+                self._stop_program("inverse kinematics failed")
+                return
+            self.q = q
             self.pose = point
         else:
             self.q = point
@@ -453,6 +477,7 @@ class Controller:
         with self.lock:
             now = self.now()
             self._check_faults(now)
+            self._start_pending_program(now)
             self._advance_motion(now)
             self._script_step()
             self._last_tick_t = now

@@ -32,6 +32,16 @@ from robot.base import RobotError
 CLIENT_PORTS = (30004, 29999, 30003)
 
 
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the parent dies (Linux), so a killed test run leaves no emulator."""
+    try:
+        import ctypes  # noqa: PLC0415
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 class EmulatorError(RobotError):
     """The emulator did not start, or its control channel refused a request."""
 
@@ -72,7 +82,8 @@ class EmulatorProcess:
     def start(self) -> EmulatorProcess:
         """Start the process and wait until it has bound its address and every port accepts connections."""
         self._proc = subprocess.Popen(self._args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                      text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                                      text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                                      preexec_fn=_die_with_parent)
         deadline = time.monotonic() + self.start_timeout_s
         output: list[str] = []
         # The first line says it listens (or why it cannot): another process on the same address would

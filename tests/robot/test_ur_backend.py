@@ -1,0 +1,253 @@
+"""The ``ur`` backend (URRobot over the real ur_rtde 1.6.5 client) against the emulator in a child process."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from deftrack.transforms import make_transform, pose_vector_to_matrix, rotvec_to_matrix
+from robot.base import ConnectionLost, PathSegment, ProtectiveStop, RobotError
+from robot.config import RobotConfig
+from robot.emulator.process import EmulatorProcess
+from robot.ur_backend import URRobot, build_movel_path
+
+pytest.importorskip("rtde_control")
+pytestmark = pytest.mark.timeout(60, method="thread")
+
+HOST = "127.0.0.31"
+TCP_OFFSET = (0.0, 0.0, 0.15, 0.0, 0.0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def emulator():
+    with EmulatorProcess(host=HOST) as emu:
+        yield emu
+
+
+@pytest.fixture(scope="module")
+def robot(emulator):
+    arm = URRobot(RobotConfig(backend="ur", host=HOST, tcp_offset=TCP_OFFSET, connect_timeout_s=3.0))
+    arm.connect()
+    yield arm
+    arm.disconnect()
+
+
+@pytest.fixture
+def ready(emulator, robot):
+    """A robot at rest with no fault, whatever the previous test left."""
+    emulator.clear_faults()
+    deadline = time.monotonic() + 2.0
+    while robot.state().safety_mode != "normal" and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return robot
+
+
+def square_path(T_start: np.ndarray, side_m: float, depth_m: float) -> list[np.ndarray]:
+    """Waypoints (4, 4): a square in the base xy plane, then down by ``depth_m``, same orientation."""
+    offsets = [(side_m, 0, 0), (side_m, side_m, 0), (0, side_m, 0), (0, side_m, -depth_m)]
+    waypoints = []
+    for d in offsets:
+        T = T_start.copy()
+        T[:3, 3] += d
+        waypoints.append(T)
+    return waypoints
+
+
+def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(N,) distance of each point (N, 3) to the polyline through ``vertices`` (M, 3)."""
+    best = np.full(len(points), np.inf)
+    for a, b in zip(vertices[:-1], vertices[1:], strict=True):
+        ab = b - a
+        f = np.clip(((points - a) @ ab) / max(ab @ ab, 1e-18), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - (a + f[:, None] * ab), axis=1))
+    return best
+
+
+def test_build_movel_path_rows_and_blend_clamping():
+    T0 = make_transform(rotvec_to_matrix([0, np.pi, 0]), [0.3, 0.1, 0.2])
+    wps = square_path(T0, 0.01, 0.002)
+    rows = build_movel_path([PathSegment(wps, 0.05, 0.5, blend_m=0.004), PathSegment([T0], 0.1, 1.0)])
+    assert len(rows) == 5 and all(len(r) == 9 for r in rows)
+    assert np.allclose(pose_vector_to_matrix(rows[0][:6]), wps[0], atol=1e-12)
+    assert rows[0][6:8] == [0.05, 0.5]
+    # Blends are clamped to 45 % of the neighbouring segments; the segment's last waypoint has none.
+    assert rows[0][8] == pytest.approx(0.004)
+    assert rows[2][8] == pytest.approx(0.45 * 0.002)
+    assert rows[3][8] == 0.0 and rows[4][8] == 0.0
+    with pytest.raises(ValueError, match="segment 0 .* speed_mps"):
+        build_movel_path([PathSegment(wps, 0.0, 0.5)])
+    with pytest.raises(ValueError, match="segment 1 waypoint 0"):
+        build_movel_path([PathSegment(wps, 0.1, 0.5), PathSegment([np.eye(3)], 0.1, 0.5)])
+
+
+def test_reads_joints_and_tcp_pose_with_the_configured_tcp(emulator, ready):
+    q = ready.get_joints()
+    state = emulator.state()
+    assert np.allclose(q, state["q"], atol=1e-9)
+    assert np.allclose(state["tcp_offset"], TCP_OFFSET, atol=1e-12)
+    assert np.allclose(ready.get_tcp_pose(), pose_vector_to_matrix(state["tcp_pose"]), atol=1e-9)
+    s = ready.state()
+    assert s.connected and s.robot_mode == "running" and s.safety_mode == "normal" and s.program_running
+
+
+def test_multi_waypoint_linear_path_follows_the_polyline(emulator, ready):
+    T_start = ready.get_tcp_pose()
+    wps = square_path(T_start, 0.03, 0.01)
+    n_motions = len(emulator.motions())
+    result = ready.move_path([PathSegment(wps, speed_mps=0.25, accel_mps2=2.5, blend_m=0.002, name="square")])
+    assert result.ok, result.reason
+    assert not result.stopped and result.waypoints_done == len(wps)
+    motions = emulator.motions()
+    assert len(motions) == n_motions + 1
+    motion = motions[-1]
+    assert motion["kind"] == "move_path" and motion["end_reason"] == "done" and len(motion["targets"]) == 4
+    samples = np.array(motion["samples"])
+    vertices = np.array([T_start[:3, 3]] + [T[:3, 3] for T in wps])
+    assert distance_to_polyline(samples[:, 1:4], vertices).max() < 1e-3
+    assert np.linalg.norm(samples[-1, 1:4] - wps[-1][:3, 3]) < 1e-4
+    assert np.linalg.norm(result.final_T_base_tcp[:3, 3] - wps[-1][:3, 3]) < 1e-4
+    # Every corner was visited (the path is not cut short or straightened).
+    for corner in vertices[1:]:
+        assert np.linalg.norm(samples[:, 1:4] - corner, axis=1).min() < 1e-3
+    # Orientation stayed the commanded one.
+    assert np.allclose(samples[:, 4:7], samples[0, 4:7], atol=1e-6)
+    back = ready.move_path([PathSegment([T_start], 0.25, 2.5)])
+    assert back.ok, back.reason
+
+
+def test_set_tcp_changes_the_reported_and_moved_point(emulator, ready):
+    T_base_tcp_old = ready.get_tcp_pose()
+    T_flange_tcp_old = pose_vector_to_matrix(TCP_OFFSET)
+    T_base_flange = T_base_tcp_old @ np.linalg.inv(T_flange_tcp_old)
+    T_flange_tcp_new = make_transform(rotvec_to_matrix([0.0, 0.0, 0.3]), [0.01, -0.02, 0.2])
+    try:
+        ready.set_tcp(T_flange_tcp_new)
+        assert any(c["name"] == "set_tcp" for c in emulator.commands())
+        expected = T_base_flange @ T_flange_tcp_new
+        deadline = time.monotonic() + 1.0
+        while not np.allclose(ready.get_tcp_pose(), expected, atol=1e-6) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert np.allclose(ready.get_tcp_pose(), expected, atol=1e-6)
+        # A move now places the new TCP on the target.
+        target = expected.copy()
+        target[:3, 3] += (0.0, 0.02, 0.0)
+        result = ready.move_path([PathSegment([target], 0.25, 2.5)])
+        assert result.ok, result.reason
+        assert np.linalg.norm(np.array(emulator.motions()[-1]["samples"][-1][1:4]) - target[:3, 3]) < 1e-6
+        back = ready.move_path([PathSegment([expected], 0.25, 2.5)])
+        assert back.ok
+    finally:
+        ready.set_tcp(T_flange_tcp_old)
+
+
+def test_protective_stop_mid_path_stops_the_arm_and_reports_it(emulator, ready):
+    T_start = ready.get_tcp_pose()
+    T_end = T_start.copy()
+    T_end[:3, 3] += (0.08, 0.0, 0.0)
+    emulator.inject_protective_stop(at_fraction=0.5)
+    result = ready.move_path([PathSegment([T_end], speed_mps=0.2, accel_mps2=2.0)])
+    assert not result.ok and result.stopped
+    assert "protective stop" in result.reason
+    samples = np.array(emulator.motions()[-1]["samples"])
+    assert emulator.motions()[-1]["end_reason"] == "protective_stop"
+    travelled = samples[-1, 1] - T_start[0, 3]
+    assert 0.04 <= travelled < 0.05   # half way plus the braking distance, far from the end
+    assert result.final_T_base_tcp is not None
+    assert abs(result.final_T_base_tcp[0, 3] - samples[-1, 1]) < 1e-4
+    assert ready.state().safety_mode == "protective_stop"
+    # The next move is refused with a clear message until the stop is unlocked.
+    with pytest.raises(ProtectiveStop, match="protective stop.*unlock"):
+        ready.move_path([PathSegment([T_start], 0.2, 2.0)])
+    emulator.request("unlock_protective_stop")
+    time.sleep(0.05)
+    recovered = ready.move_path([PathSegment([T_start], 0.25, 2.5)])
+    assert recovered.ok, recovered.reason
+
+
+def test_stop_from_another_thread_issues_stopl(emulator, ready):
+    T_start = ready.get_tcp_pose()
+    T_end = T_start.copy()
+    T_end[:3, 3] += (0.0, 0.1, 0.0)
+    timer = threading.Timer(0.2, ready.stop)
+    timer.start()
+    result = ready.move_path([PathSegment([T_end], speed_mps=0.1, accel_mps2=1.0)])
+    timer.join()
+    assert not result.ok and result.stopped and "stopped by request" in result.reason
+    names = [c["name"] for c in emulator.commands()]
+    assert names[-2:] == ["move_path", "stopl"]
+    motion = emulator.motions()[-1]
+    assert motion["end_reason"] == "stopl"
+    travelled = motion["samples"][-1][2] - T_start[1, 3]
+    assert 0.005 < travelled < 0.05
+    back = ready.move_path([PathSegment([T_start], 0.25, 2.5)])
+    assert back.ok, back.reason
+
+
+def test_dropped_connection_mid_path_is_reported():
+    host = "127.0.0.32"
+    with EmulatorProcess(host=host) as emu:
+        arm = URRobot(RobotConfig(backend="ur", host=host, connect_timeout_s=3.0))
+        arm.connect()
+        try:
+            T_end = arm.get_tcp_pose()
+            T_end[:3, 3] += (0.05, 0.0, 0.0)
+            # Refuse reconnection for a while, as a cable pulled out would.
+            timer = threading.Timer(0.2, emu.drop_connections, kwargs={"refuse_s": 3.0})
+            timer.start()
+            result = arm.move_path([PathSegment([T_end], speed_mps=0.05, accel_mps2=0.5)])
+            timer.join()
+            assert not result.ok and result.stopped
+            assert result.reason.startswith("connection lost")
+            assert not arm.is_connected
+            with pytest.raises(ConnectionLost, match="lost"):
+                arm.get_tcp_pose()
+        finally:
+            arm.disconnect()
+
+
+def test_unreachable_host_fails_fast_with_a_clear_message():
+    arm = URRobot(RobotConfig(backend="ur", host="127.0.0.39", connect_timeout_s=1.0))
+    t0 = time.monotonic()
+    with pytest.raises(RobotError, match=r"robot at 127\.0\.0\.39 unreachable \(no answer on port 30004"):
+        arm.connect()
+    assert time.monotonic() - t0 < 1.5
+    assert not arm.is_connected
+
+
+def test_silent_host_times_out_instead_of_hanging():
+    # A listener that accepts but never answers: the client itself would wait forever.
+    listener = socket.socket()
+    listener.bind(("127.0.0.38", 30004))
+    listener.listen(1)
+    try:
+        arm = URRobot(RobotConfig(backend="ur", host="127.0.0.38", connect_timeout_s=0.5))
+        t0 = time.monotonic()
+        with pytest.raises(RobotError, match=r"unreachable \(no answer on port 30004 within 0.5 s\)"):
+            arm.connect()
+        assert time.monotonic() - t0 < 1.5
+    finally:
+        listener.close()
+
+
+@pytest.mark.parametrize(
+    ("host", "kwargs", "error", "message"),
+    [
+        ("127.0.0.33", {"power_off": True}, RobotError, r"127\.0\.0\.33 is not powered on \(robot mode POWER_OFF\)"),
+        ("127.0.0.34", {"local_control": True}, RobotError, r"is in local control: switch the teach pendant"),
+    ],
+)
+def test_wrong_mode_gives_a_clear_error(host, kwargs, error, message):
+    with EmulatorProcess(host=host, **kwargs) as emu:
+        arm = URRobot(RobotConfig(backend="ur", host=host, connect_timeout_s=2.0))
+        with pytest.raises(error, match=message):
+            arm.connect()
+        assert not arm.is_connected
+        if kwargs.get("power_off"):
+            emu.inject_protective_stop()
+            emu.set_robot_mode("running")
+            with pytest.raises(ProtectiveStop, match="is in a protective stop"):
+                arm.connect()
