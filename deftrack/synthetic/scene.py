@@ -290,12 +290,12 @@ def render(spec: SceneSpec, index: int = 0, stamp_s: float | None = None) -> Ren
 
     n = dirs.shape[0]
     t = cast_table(origin, dirs)
-    normal = np.tile(np.array([0.0, 0.0, 1.0]), (n, 1))
-    albedo = np.tile(np.array(TABLE_RGB, dtype=float), (n, 1))
-    groove_m = np.zeros(n)
-    is_sponge = np.zeros(n, dtype=bool)
-    p_table = origin + np.where(np.isfinite(t), t, 0.0)[:, None] * dirs
-    albedo += _table_texture(p_table[:, 0], p_table[:, 1])[:, None] * np.array([1.0, 0.97, 0.92])
+    normal = np.tile(np.array([0.0, 0.0, 1.0], dtype=np.float32), (n, 1))
+    t_table = np.where(np.isfinite(t), t, 0.0)
+    texture = _table_texture((origin[0] + t_table * dirs[:, 0]).astype(np.float32),
+                             (origin[1] + t_table * dirs[:, 1]).astype(np.float32))
+    albedo = np.array(TABLE_RGB, dtype=np.float32) + texture[:, None] * np.array([1.0, 0.97, 0.92], np.float32)
+    groove_m = np.zeros(n, dtype=np.float32)
 
     box = spec.sponge_box()
     objects = [(box, SPONGE_RGB, True)] + [
@@ -309,24 +309,25 @@ def render(spec: SceneSpec, index: int = 0, stamp_s: float | None = None) -> Ren
         idx = sel[closer]
         t[idx] = hits.t[closer]
         normal[idx] = hits.normal_base[closer]
-        albedo[idx] = np.array(rgb, dtype=float)
+        albedo[idx] = np.array(rgb, dtype=np.float32)
         groove_m[idx] = hits.groove_m[closer] if sponge else 0.0
-        is_sponge[idx] = sponge
 
-    shade = _AMBIENT + (1.0 - _AMBIENT) * np.clip(normal @ _LIGHT_BASE, 0.0, 1.0)
+    shade = np.float32(_AMBIENT) + np.float32(1.0 - _AMBIENT) * np.clip(
+        normal @ _LIGHT_BASE.astype(np.float32), 0.0, 1.0)
     if box.groove is not None:
         # The inside of the groove gets less light from the surroundings.
-        shade = shade * (1.0 - 0.15 * groove_m / box.groove.depth_m)
-    pores = rng.normal(0.0, 3.0 if spec.noise else 0.0, n)
-    color = albedo * shade[:, None] + pores[:, None]
+        shade *= 1.0 - np.float32(0.15 / box.groove.depth_m) * groove_m
+    color = albedo * shade[:, None]
     if spec.noise:
-        color += rng.normal(0.0, 1.5, (n, 3))
+        # Sponge pores / table grain (grey) and sensor noise (per channel).
+        color += np.float32(3.0) * rng.standard_normal(n, dtype=np.float32)[:, None]
+        color += np.float32(1.5) * rng.standard_normal((n, 3), dtype=np.float32)
     color_rgb = np.clip(np.rint(color), 0, 255).astype(np.uint8).reshape(H_px, W_px, 3)
 
     z = np.where(np.isfinite(t), t, 0.0).reshape(H_px, W_px)
     if spec.noise:
         sigma = z * z * D415_SUBPIXEL / (intr.fx * D415_BASELINE_M)
-        z = z + rng.normal(0.0, 1.0, z.shape) * sigma
+        z = z + rng.standard_normal(z.shape) * sigma
         # Stereo matching fails at occlusion edges: drop half of the pixels next to a depth jump.
         jump = np.zeros(z.shape, dtype=bool)
         jump[:, 1:] = np.abs(np.diff(z, axis=1)) > 0.01

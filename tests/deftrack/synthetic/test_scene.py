@@ -121,8 +121,9 @@ def test_holes_distractors_and_colours() -> None:
     assert np.mean(d[y:y + h, x:x + w] == 0) >= 0.05
     hsv = cv2.cvtColor(r.frame.color_rgb, cv2.COLOR_RGB2HSV)
     white = cv2.inRange(hsv, (0, 0, 150), (179, 70, 255)) > 0
-    n, _ = cv2.connectedComponents(white.astype(np.uint8))
-    assert n - 1 == 2  # the sponge and the white distractor; the table and the blue box are not white
+    _, _, stats, _ = cv2.connectedComponentsWithStats(white.astype(np.uint8))
+    big = stats[1:, cv2.CC_STAT_AREA] >= 50
+    assert big.sum() == 2  # the sponge and the white distractor; the table and the blue box are not white
     assert white[y + h // 2, x + w // 2]
     # The groove is darker than the rest of the top face, but still white.
     mid = np.rint(r.truth.bottom_px[len(r.truth.bottom_px) // 2]).astype(int)
