@@ -1,0 +1,68 @@
+"""Quality measures of a hand-eye solution and of the sample geometry (see :mod:`calibration.model`)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from calibration.model import constant_per_sample, predict_camera_board
+from calibration.solvers import Observation, Projector
+from deftrack.transforms import invert, matrix_to_rotvec, rotation_angle_deg
+
+
+def axxb_residuals(X: np.ndarray, obs: list[Observation]) -> tuple[float, float]:
+    """(rotation RMS in deg, translation RMS in mm) of A X = X B over every sample pair, with
+    A = G_i inv(G_j) and B = C_i inv(C_j)."""
+    rot, trans = [], []
+    for a, b in itertools.combinations(obs, 2):
+        A = a.G @ invert(b.G)
+        B = a.C @ invert(b.C)
+        L, R = A @ X, X @ B
+        rot.append(rotation_angle_deg(L[:3, :3].T @ R[:3, :3]))
+        trans.append(np.linalg.norm(L[:3, 3] - R[:3, 3]) * 1000.0)
+    return float(np.sqrt(np.mean(np.square(rot)))), float(np.sqrt(np.mean(np.square(trans))))
+
+
+def constant_scatter_mm(X: np.ndarray, obs: list[Observation], point_m: np.ndarray | None = None) -> float:
+    """RMS distance (mm) of the constant transform's ``point_m`` (board frame, default its origin) as each
+    sample implies it, from their mean: the board in the base (eye-in-hand) or in the flange (eye-to-hand)."""
+    p = np.zeros(3) if point_m is None else np.asarray(point_m, dtype=float)
+    Ys = constant_per_sample(X, [o.G for o in obs], [o.C for o in obs])
+    pts = np.array([Y[:3, :3] @ p + Y[:3, 3] for Y in Ys])
+    return float(np.sqrt(np.mean(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1))) * 1000.0)
+
+
+def per_sample_rms_px(X: np.ndarray, Y: np.ndarray, obs: list[Observation], project: Projector) -> np.ndarray:
+    """(n,) reprojection RMS (px) of each image's corners under the model inv(X) G_i Y."""
+    out = []
+    for o in obs:
+        d = project(predict_camera_board(X, o.G, Y), o.points_board_m) - o.points_px
+        out.append(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+    return np.array(out)
+
+
+def overall_rms_px(X: np.ndarray, Y: np.ndarray, obs: list[Observation], project: Projector) -> float:
+    """Reprojection RMS (px) over every corner of every image."""
+    sq, n = 0.0, 0
+    for o in obs:
+        d = project(predict_camera_board(X, o.G, Y), o.points_board_m) - o.points_px
+        sq += float(np.sum(d * d))
+        n += len(d)
+    return float(np.sqrt(sq / max(n, 1)))
+
+
+def motion_geometry(Gs: list[np.ndarray]) -> dict:
+    """Spread of the robot's rotations: the largest rotation between two samples (deg) and how far the
+    rotation axes leave a single axis (second / first singular value of the angle-weighted axes, 0..1)."""
+    vecs, largest = [], 0.0
+    for a, b in itertools.combinations(Gs, 2):
+        R = a[:3, :3] @ b[:3, :3].T
+        v = matrix_to_rotvec(R)
+        largest = max(largest, float(np.degrees(np.linalg.norm(v))))
+        vecs.append(v)
+    if not vecs:
+        return {"max_rotation_deg": 0.0, "axis_spread": 0.0}
+    s = np.linalg.svd(np.array(vecs), compute_uv=False)
+    spread = float(s[1] / s[0]) if s[0] > 1e-12 else 0.0
+    return {"max_rotation_deg": largest, "axis_spread": spread}

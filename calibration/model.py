@@ -1,0 +1,51 @@
+"""The hand-eye measurement model shared by every solver, in one form for both set-ups.
+
+For each sample i: ``T_camera_board_i = inv(X) @ G_i @ Y`` with
+
+=============  =====================  =====================  ===========================
+setup          X (sought)             Y (constant, unknown)  G_i (from the robot)
+=============  =====================  =====================  ===========================
+eye_to_hand    T_base_camera          T_flange_board         T_base_flange_i
+eye_in_hand    T_flange_camera        T_base_board           T_flange_base_i = inv(T_base_flange_i)
+=============  =====================  =====================  ===========================
+
+Eye-in-hand: T_camera_board = T_camera_flange @ T_flange_base @ T_base_board. Eye-to-hand:
+T_camera_board = T_camera_base @ T_base_flange @ T_flange_board. The two differ only in which robot pose
+enters, so one solver serves both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from deftrack.transforms import invert, make_transform
+
+#: The name of the constant transform Y per set-up (what "scatter" is measured on).
+CONSTANT_NAME = {"eye_to_hand": "T_flange_board", "eye_in_hand": "T_base_board"}
+
+
+def robot_motion(setup: str, T_base_flange: np.ndarray) -> np.ndarray:
+    """G_i of the model for one flange pose (4, 4)."""
+    if setup == "eye_to_hand":
+        return np.asarray(T_base_flange, dtype=float)
+    if setup == "eye_in_hand":
+        return invert(np.asarray(T_base_flange, dtype=float))
+    raise ValueError(f"setup: expected 'eye_to_hand' or 'eye_in_hand', got {setup!r}")
+
+
+def predict_camera_board(X: np.ndarray, G: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """(4, 4) T_camera_board the model predicts for robot motion ``G``."""
+    return invert(X) @ G @ Y
+
+
+def constant_per_sample(X: np.ndarray, Gs: list[np.ndarray], Cs: list[np.ndarray]) -> list[np.ndarray]:
+    """Y_i = inv(G_i) @ X @ C_i: the constant transform as each sample alone implies it."""
+    return [invert(G) @ X @ C for G, C in zip(Gs, Cs, strict=True)]
+
+
+def mean_transform(Ts: list[np.ndarray]) -> np.ndarray:
+    """(4, 4) chordal mean of rigid transforms: rotations projected back onto SO(3), translations averaged."""
+    M = np.sum([T[:3, :3] for T in Ts], axis=0)
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return make_transform(U @ D @ Vt, np.mean([T[:3, 3] for T in Ts], axis=0))

@@ -1,0 +1,155 @@
+"""``deftrack-calibrate``: hand-eye calibration of the camera against the robot (capture, solve, check).
+
+Calibrate the simulated cell end to end::
+
+    deftrack-calibrate capture --robot sim --camera sim --out handeye_set
+    deftrack-calibrate solve handeye_set --out calibration.yaml
+
+Check an existing calibration against a fresh sample set (after the camera may have been bumped)::
+
+    deftrack-calibrate capture --robot ur --host 192.168.1.10 --camera realsense --out fresh_set
+    deftrack-calibrate check --calibration calibration.yaml fresh_set
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+import numpy as np
+
+from deftrack.errors import DeftrackError
+
+PROG = "deftrack-calibrate"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description="Hand-eye calibration: capture, solve, check.")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("capture", help="move the robot through poses and record board images with the poses")
+    c.add_argument("--robot", choices=("sim", "ur"), default="sim")
+    c.add_argument("--host", default=None, help="robot controller address (ur)")
+    c.add_argument("--camera", choices=("realsense", "sim"), default="sim")
+    c.add_argument("--out", required=True, help="dataset folder to write")
+    c.add_argument("--poses", default="auto", help="'auto', 'manual', or a YAML file of UR pose vectors")
+    c.add_argument("--setup", choices=("eye_to_hand", "eye_in_hand"), default="eye_to_hand")
+    c.add_argument("--count", type=int, default=20, help="number of auto poses (default 20)")
+    c.add_argument("--rotation-deg", type=float, default=25.0, help="auto: rotation about each axis")
+    c.add_argument("--translation-m", type=float, default=0.1, help="auto: translation along each axis")
+    c.add_argument("--speed-mps", type=float, default=0.1, help="linear speed of the moves")
+    c.add_argument("--frames", type=int, default=3, help="frames averaged per sample")
+    c.add_argument("--board", default=None, help="board.yaml (default: the 10x7 ChArUco board)")
+    c.add_argument("--model", default="ur5e", help="UR model for the reach checks")
+    c.add_argument("--seed", type=int, default=0, help="sim camera noise seed")
+
+    s = sub.add_parser("solve", help="solve a dataset and write the calibration file")
+    s.add_argument("dataset", help="dataset folder (board.yaml, camera.yaml, samples.yaml, images)")
+    s.add_argument("--out", required=True, help="calibration file to write")
+    s.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    s.add_argument("--methods", default=None, help="comma-separated subset of the methods")
+    s.add_argument("--robot-sigma-mm", type=float, default=0.05, help="robot pose noise per axis (mm)")
+    s.add_argument("--robot-sigma-deg", type=float, default=0.01, help="robot rotation noise per axis (deg)")
+    s.add_argument("--no-loo", action="store_true", help="skip the leave-one-out validation")
+
+    k = sub.add_parser("check", help="verify a calibration against a fresh dataset")
+    k.add_argument("dataset", help="fresh dataset folder")
+    k.add_argument("--calibration", required=True, help="calibration file to check")
+    k.add_argument("--json", action="store_true")
+    k.add_argument("--max-scatter-mm", type=float, default=2.0)
+    k.add_argument("--max-moved-mm", type=float, default=2.0)
+    k.add_argument("--max-moved-deg", type=float, default=0.2)
+    return p
+
+
+def _fmt(v: float | None, spec: str = ".3f") -> str:
+    return "-" if v is None or not np.isfinite(v) else format(v, spec)
+
+
+def print_solve_table(report: object) -> None:
+    """The per-method table for people."""
+    print(f"setup {report.setup}: {len(report.samples_used)} samples used, {len(report.samples_rejected)} rejected")
+    for name, reason in report.samples_rejected:
+        print(f"  rejected {name}: {reason}")
+    print(f"{'method':<12}{'rot_deg':>9}{'trans_mm':>10}{'scatter_mm':>12}{'reproj_px':>11}{'loo_px':>9}")
+    for name, m in report.methods.items():
+        if m.error:
+            print(f"{name:<12}  failed: {m.error}")
+            continue
+        mark = " *" if name == report.method else ""
+        print(f"{name:<12}{_fmt(m.rotation_deg):>9}{_fmt(m.translation_mm):>10}{_fmt(m.scatter_mm):>12}"
+              f"{_fmt(m.reprojection_rms_px):>11}{_fmt(m.loo_rms_px):>9}{mark}")
+    print(f"chosen: {report.method} (lowest leave-one-out reprojection RMS)")
+    for w in report.warnings:
+        print(f"warning: {w}")
+    print(f"{report.key}:")
+    for row in report.X:
+        print("  [" + ", ".join(f"{v: .6f}" for v in row) + "]")
+
+
+def run_solve(args: argparse.Namespace) -> int:
+    from calibration.calib_file import save_calibration
+    from calibration.dataset import load_dataset
+    from calibration.solve import ALL_METHODS, SolveOptions, report_to_calibration, solve_dataset
+
+    methods = ALL_METHODS if not args.methods else tuple(m.strip() for m in args.methods.split(","))
+    options = SolveOptions(methods=methods, robot_sigma_mm=args.robot_sigma_mm,
+                           robot_sigma_deg=args.robot_sigma_deg, leave_one_out=not args.no_loo)
+    dataset = load_dataset(args.dataset)
+    report = solve_dataset(dataset, options)
+    save_calibration(args.out, report_to_calibration(report, dataset))
+    logging.getLogger(PROG).info("wrote %s", args.out)
+    if args.json:
+        print(json.dumps(report.to_json_dict()))
+    else:
+        print_solve_table(report)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from calibration.calib_file import load_calibration
+    from calibration.check import check_calibration
+    from calibration.dataset import load_dataset
+
+    report = check_calibration(load_calibration(args.calibration), load_dataset(args.dataset),
+                               max_scatter_mm=args.max_scatter_mm, max_moved_mm=args.max_moved_mm,
+                               max_moved_deg=args.max_moved_deg)
+    if args.json:
+        print(json.dumps(report.to_json_dict()))
+    else:
+        print(f"{report.samples_used} samples: board scatter {report.scatter_mm:.2f} mm, "
+              f"reprojection {report.reprojection_rms_px:.2f} px"
+              + (f", fresh solve differs by {report.moved_mm:.2f} mm / {report.moved_deg:.3f} deg"
+                 if report.moved_mm is not None else ""))
+        print("recalibrate: " + ("; ".join(report.reasons) if report.recalibrate else "no, the calibration holds"))
+    return 0
+
+
+def run_capture(args: argparse.Namespace) -> int:
+    from calibration.capture import CaptureOptions, capture_from_cli
+
+    opts = CaptureOptions(setup=args.setup, poses=args.poses, count=args.count, rotation_deg=args.rotation_deg,
+                          translation_m=args.translation_m, speed_mps=args.speed_mps, frames=args.frames,
+                          model=args.model, seed=args.seed)
+    result = capture_from_cli(args.robot, args.host, args.camera, args.out, opts, args.board)
+    print(f"captured {result.stored} samples into {args.out} ({result.dropped} views dropped, "
+          f"{result.skipped} poses skipped as unreachable)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return {"solve": run_solve, "check": run_check, "capture": run_capture}[args.command](args)
+    except DeftrackError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: error: interrupted", file=sys.stderr)
+        return 130
