@@ -2,10 +2,10 @@
 
 Every depth pixel is deprojected with the depth intrinsics, moved into the colour camera with
 ``T_color_depth`` and projected with the colour intrinsics. Like the RealSense SDK, each depth pixel
-covers the colour-pixel rectangle between the projections of its two corners (so a colour image of
-higher resolution gets no holes); where several depth pixels land on one colour pixel the nearest
-wins (z-buffer). Unlike the SDK, the value written is the point's z in the *colour* camera frame, so
-aligned depth is metric depth of the colour camera.
+covers the colour pixels between the projections of its two corners (so a colour image of higher
+resolution gets no holes; unlike the SDK, identical cameras map pixel to pixel); where several
+depth pixels land on one colour pixel the nearest wins (z-buffer). Unlike the SDK, the value written
+is the point's z in the *colour* camera frame, so aligned depth is metric depth of the colour camera.
 """
 
 from __future__ import annotations
@@ -100,11 +100,19 @@ def align_depth_to_color(
     centre, lo, hi = centre[in_front], lo[in_front], hi[in_front]
     ua, va = project(color_intrinsics, lo)
     ub, vb = project(color_intrinsics, hi)
-    # Pixel i covers [i - 0.5, i + 0.5): a corner at c falls in pixel floor(c + 0.5).
-    xa, xb = np.floor(ua + 0.5), np.floor(ub + 0.5)
-    ya, yb = np.floor(va + 0.5), np.floor(vb + 0.5)
-    x0, x1 = np.clip(np.minimum(xa, xb), 0, W), np.clip(np.maximum(xa, xb), -1, W - 1)
-    y0, y1 = np.clip(np.minimum(ya, yb), 0, H), np.clip(np.maximum(ya, yb), -1, H - 1)
+    uc, vc = project(color_intrinsics, centre)
+    # A depth pixel covers the colour pixels its corner-to-corner footprint touches (the SDK's rule,
+    # which leaves no cracks between neighbours at different depths); footprints that merely touch
+    # a pixel's edge (identical cameras) do not count, and one smaller than a colour pixel still
+    # lands on the pixel holding its centre.
+    eps = 1e-6
+    xa, xb = np.minimum(ua, ub), np.maximum(ua, ub)
+    ya, yb = np.minimum(va, vb), np.maximum(va, vb)
+    xc, yc = np.floor(uc + 0.5), np.floor(vc + 0.5)
+    x0 = np.clip(np.minimum(np.floor(xa + 0.5 + eps), xc), 0, W)
+    x1 = np.clip(np.maximum(np.floor(xb + 0.5 - eps), xc), -1, W - 1)
+    y0 = np.clip(np.minimum(np.floor(ya + 0.5 + eps), yc), 0, H)
+    y1 = np.clip(np.maximum(np.floor(yb + 0.5 - eps), yc), -1, H - 1)
     keep = (x1 >= x0) & (y1 >= y0)
     x0, x1, y0, y1 = (a[keep].astype(np.int64) for a in (x0, x1, y0, y1))
     zc = centre[keep, 2]

@@ -22,7 +22,12 @@ from deftrack.frames import Intrinsics, RGBDFrame
 from deftrack.sources.base import RGBDSource
 from deftrack.sources.config import SourceConfig
 from deftrack.sources.pairing import COLOR, DEPTH, Stamped, StreamPairer
-from deftrack.sources.realsense_common import COLOR_FORMATS, color_to_rgb, intrinsics_from_rs
+from deftrack.sources.realsense_common import (
+    COLOR_FORMATS,
+    color_to_rgb,
+    extrinsics_to_matrix,
+    intrinsics_from_rs,
+)
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +51,8 @@ class RealSenseFileSource(RGBDSource):
         self._started = False
         self.color_intrinsics: Intrinsics | None = None
         self.depth_scale_m = 0.001
+        #: depth is recorded registered to colour, so it is used as recorded, without rs.align.
+        self.registered = False
         self._counts = {"frames": 0, "color_messages": 0, "depth_messages": 0}
         self._pairer: StreamPairer | None = None
 
@@ -108,10 +115,14 @@ class RealSenseFileSource(RGBDSource):
                 f"colour format {self._color_format!r} is not supported, expected one of {', '.join(COLOR_FORMATS)}"
             )
         try:
-            depth.get_extrinsics_to(color)
+            T_color_depth = extrinsics_to_matrix(depth.get_extrinsics_to(color))
         except RuntimeError:
             raise self._error("the recording holds no depth-to-colour extrinsics, so depth cannot be aligned") from None
         self.color_intrinsics = intrinsics_from_rs(color.as_video_stream_profile().get_intrinsics())
+        depth_intrinsics = intrinsics_from_rs(depth.as_video_stream_profile().get_intrinsics())
+        # Depth recorded registered already (same camera model, identity extrinsics): rs.align would
+        # only blur it (its footprint rule takes the min over 2x2 pixels) and blank the last row/column.
+        self.registered = depth_intrinsics == self.color_intrinsics and np.allclose(T_color_depth, np.eye(4), atol=1e-9)
         self.depth_scale_m = float(profile.get_device().first_depth_sensor().get_depth_scale())
 
     def _frameset(self, depth: object, color: object) -> object:
@@ -122,8 +133,11 @@ class RealSenseFileSource(RGBDSource):
         return fs
 
     def _make_frame(self, color: Stamped, depth: Stamped, index: int) -> RGBDFrame:
-        aligned = self._align.process(self._frameset(depth.payload, color.payload))
-        depth_frame, color_frame = aligned.get_depth_frame(), aligned.get_color_frame()
+        if self.registered:
+            depth_frame, color_frame = depth.payload, color.payload
+        else:
+            aligned = self._align.process(self._frameset(depth.payload, color.payload))
+            depth_frame, color_frame = aligned.get_depth_frame(), aligned.get_color_frame()
         if not depth_frame or not color_frame:
             raise self._error(f"alignment of the frame at {color.stamp_s:.6f} s produced no depth or colour")
         color_rgb = color_to_rgb(np.asanyarray(color_frame.get_data()), self._color_format)
@@ -194,6 +208,7 @@ class RealSenseFileSource(RGBDSource):
 
     def stats(self) -> dict:
         out = dict(self._counts)
+        out["alignment"] = "recorded" if self.registered else "rs.align"
         out["unpaired_color"] = self._pairer.unpaired_color if self._pairer else 0
         out["unpaired_depth"] = self._pairer.unpaired_depth if self._pairer else 0
         return out

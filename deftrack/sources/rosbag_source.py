@@ -49,8 +49,16 @@ def _stamp_s(msg: object, bag_time_ns: int) -> float:
     return t if t > 0 else bag_time_ns * 1e-9
 
 
-def _image_size(msg: object) -> tuple[int, int] | None:
-    return (int(msg.width), int(msg.height)) if hasattr(msg, "width") else None
+def _sdk_metadata_stamp_s(text: str, fallback_s: float) -> float:
+    """``timestamp=<ms>`` from an SDK metadata string such as ``"Frame number=3;timestamp=1099.9;..."``."""
+    for part in str(text).split(";"):
+        key, _, value = part.partition("=")
+        if key.strip() == "timestamp":
+            try:
+                return float(value) / 1000.0
+            except ValueError:
+                break
+    return fallback_s
 
 
 class RosbagSource(RGBDSource):
@@ -272,14 +280,38 @@ class RosbagSource(RGBDSource):
 
     # -- streaming ----------------------------------------------------------------------------------
 
+    def _sdk_metadata_topics(self) -> dict[str, int]:
+        """SDK >= 2.57 recordings stamp images with the recording clock; the frame timestamp (ms) is in
+        the String message on ``<stream>/image/metadata`` that follows each image."""
+        out = {}
+        types = {c.topic: c.msgtype for c in self._reader.connections}
+        for stream, topic in ((COLOR, self.topics.color), (DEPTH, self.topics.depth)):
+            m = SDK_IMAGE.match(topic)
+            meta = m["stream"] + "/image/metadata" if m else ""
+            if m and types.get(meta) == "std_msgs/msg/String":
+                out[meta] = stream
+        return out
+
     def frames(self) -> Iterator[RGBDFrame]:
         self.open()
         topics = self.topics
+        meta_topics = self._sdk_metadata_topics() if topics.sdk_layout else {}
         conns = self._connections(topics.color) + self._connections(topics.depth)
+        for topic in meta_topics:
+            conns += self._connections(topic)
         pairer = self._pairer = StreamPairer(self.config.pair_tolerance_s)
         for key in self._counts:
             self._counts[key] = 0
+        waiting: dict[int, Stamped] = {}  # image waiting for its SDK metadata stamp
         index = 0
+
+        def emit(stream: int, item: Stamped) -> Iterator[RGBDFrame]:
+            nonlocal index
+            for c, d in pairer.push(stream, item):
+                yield self._make_frame(c, d, index)
+                index += 1
+                self._counts["frames"] = index
+
         try:
             messages = self._reader.messages(connections=conns)
             while True:
@@ -289,13 +321,25 @@ class RosbagSource(RGBDSource):
                     break
                 except Exception as exc:
                     raise self._error(f"cannot read message ({_one_line(exc)})") from None
+                msg = self._deserialize(raw, conn)
+                if conn.topic in meta_topics:
+                    stream = meta_topics[conn.topic]
+                    item = waiting.pop(stream, None)
+                    if item is not None:
+                        item.stamp_s = _sdk_metadata_stamp_s(msg.data, item.stamp_s)
+                        yield from emit(stream, item)
+                    continue
                 stream = COLOR if conn.topic == topics.color else DEPTH
                 self._counts["color_messages" if stream == COLOR else "depth_messages"] += 1
-                msg = self._deserialize(raw, conn)
-                for c, d in pairer.push(stream, Stamped(_stamp_s(msg, t_ns), msg)):
-                    yield self._make_frame(c, d, index)
-                    index += 1
-                    self._counts["frames"] = index
+                item = Stamped(_stamp_s(msg, t_ns), msg)
+                if meta_topics:
+                    if stream in waiting:
+                        yield from emit(stream, waiting.pop(stream))
+                    waiting[stream] = item
+                else:
+                    yield from emit(stream, item)
+            for stream, item in sorted(waiting.items(), key=lambda kv: kv[1].stamp_s):
+                yield from emit(stream, item)
             for c, d in pairer.finish():
                 yield self._make_frame(c, d, index)
                 index += 1
