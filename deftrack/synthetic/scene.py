@@ -98,6 +98,9 @@ class SceneSpec:
     groove_offset_m   : shift of the groove from the sponge centre, perpendicular to its direction.
     groove_curvature_per_m: for "curve": the centreline bends as ``across = k * along^2 / 2``.
     groove_depth_m / groove_width_m: depth on the centreline, width at the top (raised-cosine profile).
+    groove_length_m   : None = the groove runs right across the top; otherwise it is this long (centred
+                        on the sponge, measured along its direction) and fades out over half its width
+                        at each end.
     noise             : D415-like depth noise and edge dropout; also colour noise.
     hole_fraction     : fraction of the sponge's bounding box, and of the whole image, set to 0 depth
                         in elliptical patches.
@@ -121,6 +124,7 @@ class SceneSpec:
     groove_curvature_per_m: float = 5.0
     groove_depth_m: float = 0.008
     groove_width_m: float = 0.016
+    groove_length_m: float | None = None
     noise: bool = True
     hole_fraction: float = 0.0
     distractors: tuple[Distractor, ...] = ()
@@ -142,6 +146,9 @@ class SceneSpec:
                                  f"{self.sponge_size_m[2]}), got {self.groove_depth_m}")
             if self.groove_width_m <= 0:
                 raise ValueError(f"SceneSpec.groove_width_m must be > 0, got {self.groove_width_m}")
+            if self.groove_length_m is not None and self.groove_length_m <= self.groove_width_m:
+                raise ValueError(f"SceneSpec.groove_length_m must exceed groove_width_m "
+                                 f"{self.groove_width_m}, got {self.groove_length_m}")
         if not 0.0 <= self.hole_fraction < 0.5:
             raise ValueError(f"SceneSpec.hole_fraction must be in [0, 0.5), got {self.hole_fraction}")
         if self.depth_scale_m not in (0.001, 0.0001):
@@ -167,7 +174,7 @@ class SceneSpec:
             normal = (-direction[1], direction[0])
             groove = Groove((self.groove_offset_m * normal[0], self.groove_offset_m * normal[1]), direction,
                             self.groove_depth_m, self.groove_width_m,
-                            self.groove_curvature_per_m if self.groove == "curve" else 0.0)
+                            self.groove_curvature_per_m if self.groove == "curve" else 0.0, self.groove_length_m)
         return Box(self.sponge_center_xy_m, self.sponge_size_m, np.radians(self.sponge_yaw_deg), groove)
 
 
@@ -178,7 +185,9 @@ class GroundTruth:
     centerline_base_m   : (N, 3) groove centreline on the sponge's undeformed top surface, base frame.
     centerline_camera_m : (N, 3) the same in the camera optical frame.
     centerline_px       : (N, 2) its pixel projection (u, v).
-    bottom_base_m / bottom_camera_m / bottom_px: the groove's deepest line (``depth_m`` below).
+    bottom_base_m / bottom_camera_m / bottom_px: the groove's deepest line (``depth_m`` below the top,
+                          less in the fading ends of a groove of limited length).
+    length_m            : the groove's length, None when it runs right across the top.
     top_normal_base     : (3,) unit normal of the undeformed top face (out of the sponge), base frame.
     top_normal_camera   : (3,) the same in the camera frame.
     sponge_bbox_px      : (x, y, w, h) bounding box of the projected sponge corners.
@@ -188,6 +197,7 @@ class GroundTruth:
     kind: str
     depth_m: float
     width_m: float
+    length_m: float | None
     centerline_base_m: np.ndarray
     centerline_camera_m: np.ndarray
     centerline_px: np.ndarray
@@ -211,7 +221,7 @@ class GroundTruth:
     def to_dict(self) -> dict:
         r = lambda a: np.round(np.asarray(a, dtype=float), 6).tolist()  # noqa: E731
         return {
-            "kind": self.kind, "depth_m": self.depth_m, "width_m": self.width_m,
+            "kind": self.kind, "depth_m": self.depth_m, "width_m": self.width_m, "length_m": self.length_m,
             "centerline_base_m": r(self.centerline_base_m), "centerline_camera_m": r(self.centerline_camera_m),
             "centerline_px": r(self.centerline_px), "bottom_base_m": r(self.bottom_base_m),
             "bottom_camera_m": r(self.bottom_camera_m), "bottom_px": r(self.bottom_px),
@@ -254,14 +264,18 @@ def _ground_truth(spec: SceneSpec, box: Box, intr: Intrinsics, T_base_camera: np
         a = np.arange(-half_diag * 1.5, half_diag * 1.5, 0.00025)
         xy = g.centreline_xy(a)
         on_top = (np.abs(xy[:, 0]) <= L / 2) & (np.abs(xy[:, 1]) <= W / 2)
+        if g.length_m is not None:
+            on_top &= np.abs(a) <= g.length_m / 2
         xy = xy[on_top]
         top_local = np.column_stack([xy, np.full(len(xy), H)])
-        bottom_local = top_local - np.array([0.0, 0.0, g.depth_m])
+        bottom_local = top_local.copy()
+        bottom_local[:, 2] -= g.depth_along(a[on_top])
         top_b, bot_b = box.to_base(top_local), box.to_base(bottom_local)
         top_c, bot_c = apply(T_camera_base, top_b), apply(T_camera_base, bot_b)
         lines = (top_b, top_c, project_points(intr, top_c), bot_b, bot_c, project_points(intr, bot_c))
     return GroundTruth(
         kind=kind, depth_m=float(g.depth_m) if g else 0.0, width_m=float(g.width_m) if g else 0.0,
+        length_m=None if g is None or g.length_m is None else float(g.length_m),
         centerline_base_m=lines[0], centerline_camera_m=lines[1], centerline_px=lines[2],
         bottom_base_m=lines[3], bottom_camera_m=lines[4], bottom_px=lines[5],
         top_normal_base=n_base, top_normal_camera=T_camera_base[:3, :3] @ n_base, sponge_top_z_m=float(H),

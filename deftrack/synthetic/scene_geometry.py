@@ -22,7 +22,9 @@ class Groove:
 
     The centreline runs through ``origin_xy`` along ``direction_xy``; with ``curvature_per_m`` != 0 it
     bends towards ``normal_xy``: ``across = curvature * along**2 / 2``. The cross-section is a raised
-    cosine, ``depth_m`` deep on the centreline and ``width_m`` wide at the top surface.
+    cosine, ``depth_m`` deep on the centreline and ``width_m`` wide at the top surface. With
+    ``length_m`` the groove runs only ``|along| <= length_m / 2`` and its depth fades out (raised cosine)
+    over the last half width at each end; None = it runs right across the object.
     """
 
     origin_xy: tuple[float, float]
@@ -30,6 +32,17 @@ class Groove:
     depth_m: float
     width_m: float
     curvature_per_m: float = 0.0
+    length_m: float | None = None
+
+    def depth_along(self, along_m: np.ndarray) -> np.ndarray:
+        """Depth of the centreline at each coordinate along the groove, metres."""
+        a = np.abs(np.asarray(along_m, dtype=float))
+        if self.length_m is None:
+            return np.full(a.shape, self.depth_m)
+        r = 0.5 * self.width_m
+        full = 0.5 * self.length_m - r
+        ramp = np.clip((a - full) / r, 0.0, 1.0)
+        return self.depth_m * 0.5 * (1.0 + np.cos(np.pi * ramp))
 
     @property
     def normal_xy(self) -> tuple[float, float]:
@@ -51,10 +64,11 @@ class Groove:
 
     def depth_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Groove depth below the undeformed top surface at local (x, y), metres (0 outside the groove)."""
-        _, s = self.along_across(x, y)
+        a, s = self.along_across(x, y)
         half = 0.5 * self.width_m
         inside = np.abs(s) < half
-        return np.where(inside, self.depth_m * 0.5 * (1.0 + np.cos(np.pi * s / half)), 0.0)
+        depth = self.depth_m if self.length_m is None else self.depth_along(a)
+        return np.where(inside, depth * 0.5 * (1.0 + np.cos(np.pi * s / half)), 0.0)
 
     def centreline_xy(self, along_m: np.ndarray) -> np.ndarray:
         """(N,) coordinates along the groove -> (N, 2) local (x, y) of its centreline."""

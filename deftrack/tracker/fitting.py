@@ -233,10 +233,15 @@ def _grow_poly(t: np.ndarray, s: np.ndarray, start: np.ndarray, degree: int, thr
 
 
 def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -> LineModel | str:
-    """The line or curve through the maxima, or a one-line reason why there is none."""
-    t, s = maxima.t, maxima.s
-    if t.size < cfg.min_line_points:
-        return f"only {t.size} scan lines reach half of min_deformation_m (need {cfg.min_line_points})"
+    """The line or curve through the maxima, or a one-line reason why there is none.
+
+    Only the maxima at least half as deep as their median take part: the shallow, fading ends of a
+    groove are rounded and would bend the fit (``extend_along`` follows the groove into them later).
+    """
+    if maxima.t.size < cfg.min_line_points:
+        return f"only {maxima.t.size} scan lines reach half of min_deformation_m (need {cfg.min_line_points})"
+    strong = maxima.value_m >= 0.5 * float(np.median(maxima.value_m))
+    t, s = maxima.t[strong], maxima.s[strong]
     thr = cfg.ransac_threshold_px
     inl = _ransac_line(t, s, cfg.ransac_iterations, thr, rng)
     if inl is None or inl.sum() < cfg.min_line_points:
@@ -286,7 +291,9 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
         shape = "line" if degree == 1 else "curve"
     ss = curve(ts)
     rms = float(np.sqrt(np.mean((curve(t_in) - s[inl]) ** 2)))
-    return LineModel(maxima.scan, ts, ss, shape, degree, inl, rms, curve)
+    inliers = np.zeros(maxima.t.size, dtype=bool)
+    inliers[np.flatnonzero(strong)[inl]] = True
+    return LineModel(maxima.scan, ts, ss, shape, degree, inliers, rms, curve)
 
 
 def image_angle_deg(uv: np.ndarray) -> float:

@@ -157,3 +157,19 @@ def test_press_sequence() -> None:
 def test_bad_specs_name_the_field(bad: dict, field: str) -> None:
     with pytest.raises(ValueError, match=field):
         SceneSpec(**bad)
+
+
+def test_groove_of_limited_length() -> None:
+    r = render(SceneSpec(groove_length_m=0.05, groove_angle_deg=30.0, **EXACT))
+    t = r.truth
+    assert t.length_m == 0.05
+    length = np.linalg.norm(np.diff(t.centerline_base_m, axis=0), axis=1).sum()
+    assert abs(length - 0.05) < 0.001
+    depth = 0.04 - t.bottom_base_m[:, 2]
+    assert depth.max() == pytest.approx(t.depth_m)
+    assert depth[0] < 1e-5 and depth[-1] < 1e-5
+    # Beyond its ends the top face is flat again.
+    end = t.centerline_base_m[-1] + 0.004 * (t.centerline_base_m[-1] - t.centerline_base_m[-2]) / np.linalg.norm(
+        t.centerline_base_m[-1] - t.centerline_base_m[-2])
+    uv = np.rint(project_points(t.intrinsics, apply(invert(t.T_base_camera), end[None]))).astype(int)
+    assert abs(_base_points(r, uv)[0, 2] - 0.04) < 3e-4

@@ -220,3 +220,16 @@ def test_tracker_reset_and_json_lines() -> None:
     assert not tracker.present and tracker.track(frame).events == ["appeared"]
     line = json.dumps(first.to_json())
     assert '"found": true' in line and set(first.timings_ms) >= {"detect", "surface", "maxima", "fit", "total"}
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 25.0])
+def test_groove_of_limited_length_is_followed_to_its_ends(angle_deg: float) -> None:
+    r = render(SceneSpec(groove_length_m=0.06, groove_angle_deg=angle_deg, seed=3))
+    res = track_frame(r.frame, DET, SURFACE)
+    assert res.found, res.reason
+    assert res.shape == "line"
+    assert _mean_px_error(res, r.truth) < 1.5
+    # The ends: where the fading groove gets shallower than half of min_deformation_m, a few px short.
+    ends = r.truth.bottom_px[[0, -1]]
+    gaps = np.linalg.norm(res.line_px[[0, -1]][:, None, :] - ends[None, :, :], axis=-1).min(axis=1)
+    assert np.all(gaps < 6.0)
