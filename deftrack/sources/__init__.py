@@ -1,0 +1,9 @@
+"""RGB-D sources: ROS bags, RealSense recordings and live cameras behind one interface.
+
+Nothing here imports pyrealsense2; the RealSense backends import it when they open.
+"""
+
+from deftrack.sources.base import RGBDSource
+from deftrack.sources.factory import DEMO_RECORDING, open_source
+
+__all__ = ["DEMO_RECORDING", "RGBDSource", "open_source"]

@@ -1,0 +1,86 @@
+"""Open an RGB-D source from a user's spec: a recording path, ``realsense[:SERIAL]`` or ``demo``."""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+from deftrack.errors import SourceError
+from deftrack.sources.base import RGBDSource
+
+if TYPE_CHECKING:  # deftrack.config imports deftrack.sources.config, which runs this package's __init__
+    from deftrack.config import Config
+
+#: The bundled demo recording (a RealSense SDK ``.db3`` in the package data).
+DEMO_RECORDING = Path(str(importlib.resources.files("deftrack").joinpath("data/demo.db3")))
+
+READERS = ("auto", "rosbags", "realsense")
+RECORDING_SUFFIXES = (".bag", ".db3", ".mcap")
+
+
+def _bag_topics(path: Path) -> list[str]:
+    """Topic names of a bag (cheap: only the index is read)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    try:
+        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            return [c.topic for c in reader.connections]
+    except Exception as exc:  # noqa: BLE001 - any reader failure means "not readable as a bag"
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise SourceError(f"{path}: cannot read as a ROS bag ({text})") from None
+
+
+def choose_reader(path: Path, reader: str = "auto") -> Literal["rosbags", "realsense"]:
+    """Which reader plays ``path``: RealSense SDK recordings (topics under /device_N/) go to the SDK's
+    own playback, other bags to rosbags; ``reader`` forces one."""
+    from deftrack.sources.rosbag_topics import is_sdk_layout
+
+    if reader not in READERS:
+        raise SourceError(f"reader must be one of {', '.join(READERS)}, got {reader!r}")
+    if reader != "auto":
+        return reader  # type: ignore[return-value]
+    if path.is_dir() or path.suffix.lower() == ".mcap":
+        # pyrealsense2 plays single .bag/.db3 files only.
+        return "rosbags"
+    return "realsense" if is_sdk_layout(_bag_topics(path)) else "rosbags"
+
+
+def open_source(spec: str, config: Config, reader: str = "auto") -> RGBDSource:
+    """An (unopened) source for ``spec``; use it as a context manager.
+
+    spec   : a recording (``.bag``, ``.db3``, ``.mcap`` or a ROS 2 bag folder), ``realsense``,
+             ``realsense:SERIAL`` or ``demo``.
+    reader : for recordings, ``auto`` (SDK recordings -> pyrealsense2, others -> rosbags),
+             ``rosbags`` or ``realsense``.
+    """
+    spec = str(spec).strip()
+    if spec == "realsense" or spec.startswith("realsense:"):
+        from deftrack.sources.realsense_live import RealSenseLiveSource
+
+        serial = spec.partition(":")[2].strip() or None
+        return RealSenseLiveSource(config.camera, serial=serial)
+    if spec == "demo":
+        if not DEMO_RECORDING.is_file():
+            raise SourceError(f"{DEMO_RECORDING}: the bundled demo recording is missing from this installation")
+        path = DEMO_RECORDING
+    else:
+        path = Path(spec).expanduser()
+    if not path.exists():
+        raise SourceError(f"{path}: recording not found")
+    if path.is_file() and path.suffix.lower() not in RECORDING_SUFFIXES:
+        raise SourceError(
+            f"{path}: not a recording (expected {', '.join(RECORDING_SUFFIXES)} or a ROS 2 bag folder), "
+            "nor 'realsense', 'realsense:SERIAL' or 'demo'"
+        )
+    chosen = choose_reader(path, reader)
+    if chosen == "realsense":
+        if path.is_dir() or path.suffix.lower() not in (".bag", ".db3"):
+            raise SourceError(f"{path}: the RealSense playback reads .bag and .db3 files only; use reader 'rosbags'")
+        from deftrack.sources.realsense_file import RealSenseFileSource
+
+        return RealSenseFileSource(path, config.source)
+    from deftrack.sources.rosbag_source import RosbagSource
+
+    return RosbagSource(path, config.source)

@@ -1,0 +1,178 @@
+"""A live D415/D435 through pyrealsense2: depth post-processed, aligned to colour, frame by frame.
+
+Filters run on depth before alignment in Intel's recommended order: depth -> disparity, spatial,
+temporal, disparity -> depth, hole filling (decimation is not used, so depth keeps the colour
+resolution the tracker expects).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+
+import numpy as np
+
+from deftrack.errors import SourceError
+from deftrack.frames import Intrinsics, RGBDFrame
+from deftrack.sources.base import RGBDSource
+from deftrack.sources.config import CameraConfig, FiltersConfig
+from deftrack.sources.realsense_common import intrinsics_from_rs
+
+log = logging.getLogger(__name__)
+
+#: CameraConfig.visual_preset -> rs.rs400_visual_preset member names.
+_PRESETS = {
+    "default": "default",
+    "high_accuracy": "high_accuracy",
+    "high_density": "high_density",
+    "medium_density": "medium_density",
+    "hand": "hand",
+}
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def attached_serials() -> list[str]:
+    """Serial numbers of the RealSense devices attached now."""
+    import pyrealsense2 as rs
+
+    out = []
+    for dev in rs.context().query_devices():
+        try:
+            out.append(dev.get_info(rs.camera_info.serial_number))
+        except RuntimeError:
+            continue
+    return out
+
+
+def make_depth_filters(filters: FiltersConfig) -> list:
+    """The SDK's depth filters for ``filters``, in Intel's recommended order."""
+    import pyrealsense2 as rs
+
+    f = filters
+    chain = []
+    if f.spatial or f.temporal:
+        chain.append(rs.disparity_transform(True))
+    if f.spatial:
+        spatial = rs.spatial_filter()
+        spatial.set_option(rs.option.filter_magnitude, f.spatial_magnitude)
+        spatial.set_option(rs.option.filter_smooth_alpha, f.spatial_alpha)
+        spatial.set_option(rs.option.filter_smooth_delta, f.spatial_delta)
+        chain.append(spatial)
+    if f.temporal:
+        temporal = rs.temporal_filter()
+        temporal.set_option(rs.option.filter_smooth_alpha, f.temporal_alpha)
+        temporal.set_option(rs.option.filter_smooth_delta, f.temporal_delta)
+        chain.append(temporal)
+    if f.spatial or f.temporal:
+        chain.append(rs.disparity_transform(False))
+    if f.hole_filling:
+        holes = rs.hole_filling_filter()
+        holes.set_option(rs.option.holes_fill, f.hole_filling_mode)
+        chain.append(holes)
+    return chain
+
+
+def filter_and_align(frameset: object, filters: list, align: object) -> tuple[object, object]:
+    """(depth, colour) frames of ``frameset`` after the depth filters, depth aligned to colour.
+
+    The filters act on the frameset (they replace its depth frame and pass colour through), so the
+    result goes to ``align`` as one frameset.
+    """
+    for block in filters:
+        frameset = block.process(frameset).as_frameset()
+    aligned = align.process(frameset)
+    return aligned.get_depth_frame(), aligned.get_color_frame()
+
+
+class RealSenseLiveSource(RGBDSource):
+    """Frames from an attached RealSense camera, until closed."""
+
+    def __init__(self, config: CameraConfig | None = None, serial: str | None = None) -> None:
+        self.config = config or CameraConfig()
+        self.serial = serial if serial is not None else self.config.serial
+        self.name = f"realsense:{self.serial}" if self.serial else "realsense"
+        self._pipeline = None
+        self.color_intrinsics: Intrinsics | None = None
+        self.depth_scale_m = 0.001
+        self._counts = {"frames": 0, "timeouts": 0}
+
+    def open(self) -> None:
+        if self._pipeline is not None:
+            return
+        import pyrealsense2 as rs
+
+        serials = attached_serials()
+        if not serials:
+            raise SourceError("no RealSense camera attached")
+        serial = self.serial or serials[0]
+        if serial not in serials:
+            raise SourceError(f"camera {serial} not found (attached: {', '.join(serials)})")
+        cam = self.config
+        cfg = rs.config()
+        cfg.enable_device(serial)
+        cfg.enable_stream(rs.stream.depth, cam.width, cam.height, rs.format.z16, cam.fps)
+        cfg.enable_stream(rs.stream.color, cam.width, cam.height, rs.format.rgb8, cam.fps)
+        pipeline = rs.pipeline()
+        try:
+            profile = pipeline.start(cfg)
+        except RuntimeError as exc:
+            raise SourceError(
+                f"camera {serial}: cannot start {cam.width}x{cam.height} @ {cam.fps} fps ({_one_line(exc)})"
+            ) from None
+        self._pipeline = pipeline
+        self.serial = serial
+        self.name = f"realsense:{serial}"
+        try:
+            depth_sensor = profile.get_device().first_depth_sensor()
+            self.depth_scale_m = float(depth_sensor.get_depth_scale())
+            if depth_sensor.supports(rs.option.visual_preset):
+                preset = getattr(rs.rs400_visual_preset, _PRESETS[cam.visual_preset])
+                depth_sensor.set_option(rs.option.visual_preset, float(int(preset)))
+            color_profile = profile.get_stream(rs.stream.color).as_video_stream_profile()
+            self.color_intrinsics = intrinsics_from_rs(color_profile.get_intrinsics())
+            self._filters = make_depth_filters(cam.filters)
+            self._align = rs.align(rs.stream.color)
+            for _ in range(cam.warmup_frames):
+                self._wait()
+        except BaseException:
+            self.close()
+            raise
+
+    def _wait(self) -> object:
+        try:
+            return self._pipeline.wait_for_frames(int(self.config.timeout_s * 1000))
+        except RuntimeError:
+            self._counts["timeouts"] += 1
+            raise SourceError(f"camera {self.serial}: no frames within {self.config.timeout_s:g} s") from None
+
+    def frames(self) -> Iterator[RGBDFrame]:
+        self.open()
+        index = 0
+        while self._pipeline is not None:
+            frameset = self._wait()
+            depth_frame, color_frame = filter_and_align(frameset, self._filters, self._align)
+            if not depth_frame or not color_frame:
+                continue
+            yield RGBDFrame(
+                color_rgb=np.array(np.asanyarray(color_frame.get_data()), dtype=np.uint8, copy=True),
+                depth=np.array(np.asanyarray(depth_frame.get_data()), dtype=np.uint16, copy=True),
+                depth_scale_m=self.depth_scale_m, intrinsics=self.color_intrinsics,
+                stamp_s=color_frame.get_timestamp() / 1000.0, index=index, aligned=True,
+                meta={"color_frame_number": int(color_frame.get_frame_number()), "source": self.name},
+            )
+            index += 1
+            self._counts["frames"] = index
+
+    def stats(self) -> dict:
+        return dict(self._counts)
+
+    def close(self) -> None:
+        pipeline, self._pipeline = self._pipeline, None
+        if pipeline is not None:
+            try:
+                pipeline.stop()
+            except RuntimeError as exc:
+                log.debug("%s: stopping the camera: %s", self.name, exc)
