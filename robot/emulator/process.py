@@ -198,9 +198,12 @@ class EmulatorProcess:
         """Release stops, power on, release brakes."""
         self.request("clear_faults")
 
-    def drop_connections(self, refuse_s: float = 0.0) -> int:
-        """Close every client connection (RTDE, dashboard, script) and refuse new ones for ``refuse_s``;
-        the controller itself keeps running. Returns the number of connections closed."""
+    def drop_connections(self, refuse_s: float = 2.0) -> int:
+        """Close every client connection (RTDE, dashboard, script) and refuse new ones for ``refuse_s``
+        seconds; the controller itself keeps running. Returns the number of connections closed.
+
+        With ``refuse_s`` 0 ur_rtde 1.6.5 reconnects at once from its own thread, and that reconnect can
+        loop or crash the client later: keep it at a second or more to model a pulled cable."""
         return int(self.request("drop_connections", refuse_s=refuse_s))  # type: ignore[arg-type]
 
     def set_robot_mode(self, mode: str) -> None:

@@ -361,7 +361,7 @@ class EmulatorServer:
         if cmd == "unlock_protective_stop":
             return c.unlock_protective_stop()
         if cmd == "drop_connections":
-            return self.drop_connections(float(request.get("refuse_s", 0.0)))
+            return self.drop_connections(float(request.get("refuse_s", 2.0)))
         if cmd == "set_robot_mode":
             c.set_robot_mode(str(request["mode"]))
             return c.robot_mode_name()

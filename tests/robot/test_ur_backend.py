@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import _thread
 import socket
 import threading
 import time
@@ -185,6 +186,42 @@ def test_stop_from_another_thread_issues_stopl(emulator, ready):
     assert 0.005 < travelled < 0.05
     back = ready.move_path([PathSegment([T_start], 0.25, 2.5)])
     assert back.ok, back.reason
+
+
+def test_emergency_stop_after_a_delay_is_reported(emulator, ready):
+    T_start = ready.get_tcp_pose()
+    T_end = T_start.copy()
+    T_end[:3, 3] += (0.0, 0.0, -0.06)
+    emulator.inject_emergency_stop(after_s=0.15)
+    result = ready.move_path([PathSegment([T_end], speed_mps=0.2, accel_mps2=2.0)])
+    assert not result.ok and result.stopped and "emergency stop" in result.reason
+    motion = emulator.motions()[-1]
+    assert motion["end_reason"] == "emergency_stop"
+    assert motion["end_t"] - motion["start_t"] == pytest.approx(0.15 + 0.02, abs=0.03)  # + braking
+    assert ready.state().safety_mode == "robot_emergency_stop"
+    with pytest.raises(ProtectiveStop, match="robot emergency stop"):
+        ready.move_path([PathSegment([T_start], 0.2, 2.0)])
+    emulator.clear_faults()
+    time.sleep(0.05)
+    assert ready.move_path([PathSegment([T_start], 0.25, 2.5)]).ok
+
+
+def test_ctrl_c_during_a_move_stops_the_arm_and_propagates(emulator, ready):
+    T_start = ready.get_tcp_pose()
+    T_end = T_start.copy()
+    T_end[:3, 3] += (-0.1, 0.0, 0.0)
+    timer = threading.Timer(0.2, _thread.interrupt_main)
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        ready.move_path([PathSegment([T_end], speed_mps=0.1, accel_mps2=1.0)])
+    timer.join()
+    assert [c["name"] for c in emulator.commands()][-1] == "stopl"
+    deadline = time.monotonic() + 1.0
+    while emulator.motions()[-1]["end_t"] is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert emulator.motions()[-1]["end_reason"] == "stopl"
+    assert not ready.state().moving
+    assert ready.move_path([PathSegment([T_start], 0.25, 2.5)]).ok
 
 
 def test_dropped_connection_mid_path_is_reported():
