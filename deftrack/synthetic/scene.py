@@ -237,6 +237,37 @@ class GroundTruth:
         p.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
         return p
 
+    @classmethod
+    def from_dict(cls, d: dict) -> GroundTruth:
+        """Inverse of ``to_dict`` (values rounded to 1 micrometre there)."""
+        try:
+            a3 = lambda k: np.asarray(d[k], dtype=float).reshape(-1, 3)  # noqa: E731
+            a2 = lambda k: np.asarray(d[k], dtype=float).reshape(-1, 2)  # noqa: E731
+            return cls(
+                kind=str(d["kind"]), depth_m=float(d["depth_m"]), width_m=float(d["width_m"]),
+                length_m=None if d.get("length_m") is None else float(d["length_m"]),
+                centerline_base_m=a3("centerline_base_m"), centerline_camera_m=a3("centerline_camera_m"),
+                centerline_px=a2("centerline_px"), bottom_base_m=a3("bottom_base_m"),
+                bottom_camera_m=a3("bottom_camera_m"), bottom_px=a2("bottom_px"),
+                top_normal_base=np.asarray(d["top_normal_base"], dtype=float),
+                top_normal_camera=np.asarray(d["top_normal_camera"], dtype=float),
+                sponge_top_z_m=float(d["sponge_top_z_m"]),
+                sponge_bbox_px=tuple(int(v) for v in d["sponge_bbox_px"]),
+                T_base_camera=check_transform(d["T_base_camera"], "ground truth T_base_camera"),
+                intrinsics=Intrinsics.from_dict(d["intrinsics"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"ground truth: invalid or missing field ({exc})") from None
+
+    @classmethod
+    def load(cls, path: str | Path) -> GroundTruth:
+        """Read a file written by ``save``; ValueError naming the file when it is not one."""
+        p = Path(path)
+        try:
+            return cls.from_dict(json.loads(p.read_text()))
+        except (OSError, json.JSONDecodeError, ValueError) as exc:
+            raise ValueError(f"{p}: not a ground-truth file ({exc})") from None
+
 
 @dataclass
 class Rendered:

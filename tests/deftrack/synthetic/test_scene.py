@@ -14,6 +14,7 @@ from deftrack.synthetic.scene import (
     D415_BASELINE_M,
     D415_SUBPIXEL,
     Distractor,
+    GroundTruth,
     SceneSpec,
     default_T_base_camera,
     press_sequence,
@@ -90,6 +91,14 @@ def test_ground_truth_geometry_and_json(tmp_path) -> None:
     assert data["kind"] == "curve" and len(data["bottom_px"]) == len(t.bottom_px)
     np.testing.assert_allclose(np.array(data["T_base_camera"]), t.T_base_camera, atol=1e-6)
     assert data["intrinsics"]["width"] == 640
+    back = GroundTruth.load(path)
+    assert back.kind == t.kind and back.intrinsics == t.intrinsics and back.sponge_bbox_px == t.sponge_bbox_px
+    np.testing.assert_allclose(back.bottom_base_m, t.bottom_base_m, atol=1e-6)
+    np.testing.assert_allclose(back.centerline_px, t.centerline_px, atol=1e-6)
+    assert back.image_angle_deg == pytest.approx(t.image_angle_deg, abs=1e-4)
+    (tmp_path / "bad.json").write_text('{"kind": "line"}')
+    with pytest.raises(ValueError, match="bad.json"):
+        GroundTruth.load(tmp_path / "bad.json")
 
 
 def test_noise_follows_the_d415_model() -> None:
