@@ -129,12 +129,17 @@ def refine(obs: list[Observation], X0: np.ndarray, Y0: np.ndarray, project: Proj
     sig_px = max(noise.pixel_sigma_px, 1e-3)
     robot_var = np.r_[np.full(3, np.radians(max(noise.robot_sigma_deg, 1e-6))),
                       np.full(3, max(noise.robot_sigma_m, 1e-9))] ** 2
+    # Beyond this the robot poses are not noisy but wrong; the outlier check deals with that.
+    cap_var = np.r_[np.full(3, np.radians(2.0)), np.full(3, 0.01)] ** 2
     X, Y = X0, Y0
     for _ in range(6 if adapt_robot_noise else 1):
-        X, Y, rms = _refine_once(obs, X, Y, project, sig_px, robot_var, setup, loss, f_scale)
-        if rms < 1.2:
+        try:
+            X, Y, rms = _refine_once(obs, X, Y, project, sig_px, robot_var, setup, loss, f_scale)
+        except np.linalg.LinAlgError:
+            raise CalibrationError(f"{REFINED}: the noise model became singular (degenerate views)") from None
+        if rms < 1.2 or np.all(robot_var >= cap_var):
             break
-        robot_var = robot_var * rms ** 2
+        robot_var = np.minimum(robot_var * rms ** 2, cap_var)
     return X, Y
 
 

@@ -1,0 +1,86 @@
+"""Hand-eye accuracy against known truth on rendered synthetic datasets, both set-ups."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calibration.dataset import load_dataset
+from calibration.detect import BoardDetector
+from calibration.model import predict_camera_board
+from calibration.sim_camera import BoardRenderer
+from calibration.solve import SolveOptions, detect_samples, solve_dataset
+from calibration.synthetic import SyntheticSpec, default_board, default_intrinsics, make_synthetic_dataset
+from deftrack.frames import Intrinsics
+from deftrack.transforms import make_transform, rotvec_to_matrix, transform_error
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.mark.parametrize("setup", ["eye_to_hand", "eye_in_hand"])
+def test_refined_within_half_mm_and_005_deg(synthetic_sets: dict, setup: str) -> None:
+    folder, cell = synthetic_sets[setup]
+    report = solve_dataset(load_dataset(folder))
+    assert report.setup == setup
+    assert len(report.samples_used) == 20 and not report.samples_rejected
+    assert report.method == "refined"
+    dt_m, dr_deg = transform_error(report.X, cell.X)
+    assert dt_m < 0.5e-3 and dr_deg < 0.05, (dt_m, dr_deg)
+    # Every OpenCV method ran and lands near the truth too (a frame mix-up would be off by metres).
+    for name in ("tsai", "park", "horaud", "andreff", "daniilidis", "shah", "li"):
+        m = report.methods[name]
+        assert not m.error
+        assert transform_error(m.X, cell.X)[0] < 5e-3
+        assert np.isfinite(m.loo_rms_px) and m.loo_rms_px >= report.best.loo_rms_px
+    # The board's constant pose is recovered as well.
+    Y_true = cell.T_flange_board if setup == "eye_to_hand" else cell.T_base_board
+    assert transform_error(report.Y, Y_true)[0] < 1e-3
+    assert report.best.scatter_mm < 1.0 and report.best.reprojection_rms_px < 0.5
+
+
+@pytest.mark.parametrize("setup,seed", [("eye_to_hand", 21), ("eye_in_hand", 22)])
+def test_refined_beats_the_typical_closed_form_on_other_seeds(tmp_path, setup: str, seed: int) -> None:
+    cell = make_synthetic_dataset(tmp_path, SyntheticSpec(setup=setup, seed=seed))
+    report = solve_dataset(load_dataset(tmp_path), SolveOptions(leave_one_out=False))
+    err = {n: transform_error(m.X, cell.X) for n, m in report.methods.items()}
+    dt_m, dr_deg = err["refined"]
+    assert dt_m < 0.5e-3 and dr_deg < 0.05, (dt_m, dr_deg)
+    # One seed can favour any single closed form by luck; the median over the seven is the fair bar here
+    # (the benchmark compares medians over seeds with the best closed form).
+    closed = np.array([e for n, e in err.items() if n != "refined"])
+    assert dt_m < np.median(closed[:, 0]) and dr_deg < np.median(closed[:, 1])
+
+
+def test_sim_camera_noise_is_about_02_px(synthetic_sets: dict) -> None:
+    """Detected corners against the true projection: the image noise puts them 0.1-0.35 px RMS off."""
+    folder, cell = synthetic_sets["eye_to_hand"]
+    ds = load_dataset(folder)
+    det = BoardDetector(ds.board, ds.intrinsics)
+    _, obs, _ = detect_samples(ds, det, SolveOptions())
+    sq, n = 0.0, 0
+    for o in obs:
+        # Robot noise is tiny against image noise at this distance; the reported pose stands in for truth.
+        truth = det.project(predict_camera_board(cell.X, o.G, cell.T_flange_board), o.points_board_m)
+        sq += float(np.sum((truth - o.points_px) ** 2))
+        n += len(truth)
+    assert 0.1 < np.sqrt(sq / n) < 0.35
+
+
+@pytest.mark.parametrize("coeffs", [(0.0, 0.0, 0.0, 0.0, 0.0), (-0.06, 0.07, 2e-4, 5e-4, -0.02)])
+def test_renderer_is_unbiased_with_and_without_distortion(coeffs) -> None:
+    """Low-noise renders: PnP recovers the rendering pose to 0.3 mm / 0.1 deg (the pattern lands where the
+    camera model puts it, distortion included)."""
+    base = default_intrinsics()
+    intr = Intrinsics(base.width, base.height, base.fx, base.fy, base.ppx, base.ppy,
+                      "plumb_bob" if any(coeffs) else "none", coeffs)
+    board = default_board()
+    renderer = BoardRenderer(board, intr, noise_sigma=1.0)
+    det = BoardDetector(board, intr)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        R = rotvec_to_matrix(rng.uniform(-0.4, 0.4, 3))
+        T = make_transform(R, np.array([0.0, 0.0, 0.45]) - R @ board.center_board_m)
+        d, why = det.detect(renderer.render(T, rng))
+        assert d is not None, why
+        dt_m, dr_deg = transform_error(det.pose(d).T_camera_board, T)
+        assert dt_m < 0.3e-3 and dr_deg < 0.1
