@@ -159,6 +159,7 @@ def _write(
     write_aligned_depth: bool,
     drop_color_indices: Collection[int],
     depth_stamp_offset_s: float,
+    write_extrinsics: bool,
 ) -> int:
     msgs = _Messages(ros1)
     if (unaligned_depth is None) != (depth_camera is None):
@@ -175,7 +176,7 @@ def _write(
         a_info = conn(topics.aligned_depth_info, info) if write_aligned_depth else None
         d_img = conn(topics.depth, img) if depth_camera else None
         d_info = conn(topics.depth_info, info) if depth_camera else None
-        tf_conn = conn("/tf_static", "tf2_msgs/msg/TFMessage") if depth_camera else None
+        tf_conn = conn("/tf_static", "tf2_msgs/msg/TFMessage") if depth_camera and write_extrinsics else None
 
         def put(connection: object, stamp_ns: int, msg: object) -> None:
             writer.write(connection, stamp_ns, msgs.serialize(msg, connection.msgtype))
@@ -225,6 +226,7 @@ def write_ros2_bag(
     write_aligned_depth: bool = True,
     drop_color_indices: Collection[int] = (),
     depth_stamp_offset_s: float = 0.0,
+    write_extrinsics: bool = True,
 ) -> int:
     """Write a ROS 2 bag folder at ``path``; returns the number of frames written.
 
@@ -233,7 +235,8 @@ def write_ros2_bag(
     the frame) with ``depth_camera`` adds an unregistered depth stream; ``write_aligned_depth=False``
     leaves out the registered one so a reader must align. ``drop_color_indices`` leaves out the
     colour image of those frame indices (simulated frame loss); ``depth_stamp_offset_s`` shifts depth
-    stamps against colour (as two sensors' clocks do).
+    stamps against colour (as two sensors' clocks do); ``write_extrinsics=False`` leaves out
+    ``/tf_static`` (a bag whose depth cannot be aligned).
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -250,7 +253,7 @@ def write_ros2_bag(
         n = _write(
             lambda: Writer(staged, version=8, storage_plugin=plugins[storage]), False, frames,
             topics or RosTopics(), depth_encoding, color_encoding, unaligned_depth, depth_camera,
-            write_aligned_depth, drop_color_indices, depth_stamp_offset_s,
+            write_aligned_depth, drop_color_indices, depth_stamp_offset_s, write_extrinsics,
         )
         os.replace(staged, final)
     finally:
@@ -270,6 +273,7 @@ def write_ros1_bag(
     write_aligned_depth: bool = True,
     drop_color_indices: Collection[int] = (),
     depth_stamp_offset_s: float = 0.0,
+    write_extrinsics: bool = True,
 ) -> int:
     """Write a ROS 1 ``.bag`` at ``path`` (realsense-ros 2.x topic names by default); see
     :func:`write_ros2_bag` for the options. Returns the number of frames written."""
@@ -286,6 +290,7 @@ def write_ros1_bag(
         n = _write(
             lambda: Writer(tmp_name), True, frames, topics or ROS1_TOPICS, depth_encoding, color_encoding,
             unaligned_depth, depth_camera, write_aligned_depth, drop_color_indices, depth_stamp_offset_s,
+            write_extrinsics,
         )
         os.replace(tmp_name, final)
     finally:
