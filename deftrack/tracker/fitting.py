@@ -18,6 +18,9 @@ position of the maximum along it. The errors of a maximum are along its scan lin
    ``sigma`` the inlier residual scale of the most flexible fit (at least 0.5 px); a curve must also
    deviate from the straight line by at least 2 px somewhere along the span.
    ``curve="spline"`` fits a smoothing spline (GCV) to the inliers of that best polynomial instead.
+3. Only maxima at least half as deep as their median take part in 1-2 (the rounded, fading ends of a
+   groove would bend the fit); ``extend_along`` then follows the fitted curve into those ends, and to
+   where the groove leaves the object, while the deformation under it stays above the floor.
 """
 
 from __future__ import annotations
