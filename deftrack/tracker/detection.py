@@ -46,13 +46,14 @@ def _kernel(size_px: int) -> np.ndarray | None:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size_px, size_px))
 
 
-def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int) -> np.ndarray:
+def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int, close: bool = True) -> np.ndarray:
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     mask = cv2.inRange(hsv, cfg.hsv_low, cfg.hsv_high)
     k = _kernel(kernel_px)
     if k is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+        if close:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
     return mask
 
 
@@ -86,7 +87,8 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     pad = int(np.ceil(max(sx, sy))) + cfg.morph_kernel_px
     x0, y0 = max(0, int(x * sx) - pad), max(0, int(y * sy) - pad)
     x1, y1 = min(W, int((x + w) * sx) + pad), min(H, int((y + h) * sy) + pad)
-    fine = _white_mask(color_rgb[y0:y1, x0:x1], cfg, cfg.morph_kernel_px)
+    # No closing here: the convex hull below fills whatever closing would.
+    fine = _white_mask(color_rgb[y0:y1, x0:x1], cfg, cfg.morph_kernel_px, close=False)
     ys = np.minimum((np.arange(y0, y1) / sy).astype(np.int64), hs - 1)
     xs = np.minimum((np.arange(x0, x1) / sx).astype(np.int64), ws - 1)
     fine[labels[ys][:, xs] != target] = 0

@@ -97,7 +97,10 @@ def fit_plane(xn: np.ndarray, yn: np.ndarray, z_m: np.ndarray, inlier_m: float, 
         if inl.sum() < 3:
             return None
         Ai = A[inl]
-        best = np.linalg.solve(Ai.T @ Ai, Ai.T @ w[inl])
+        try:
+            best = np.linalg.solve(Ai.T @ Ai, Ai.T @ w[inl])
+        except np.linalg.LinAlgError:
+            return None  # the inliers are collinear: no plane
     inl = np.abs(A @ best - w) < thr_w
     z_fit = 1.0 / (A[inl] @ best)
     rms = float(np.sqrt(np.mean((z_m[inl] - z_fit) ** 2))) if inl.any() else float("inf")
