@@ -1,8 +1,9 @@
 """Reading the URScript programs the ``ur_rtde`` control interface uploads on port 30003.
 
 The emulator does not interpret URScript; it reads the parts the client changes: the register offset
-(``global reg_offset_int = N``) and the move path injected after ``# inject move path``
-(``signal_async_progress(i)`` and ``movel(p[...], a=, v=, r=)`` / ``movej([...], ...)`` lines).
+(``global reg_offset_int =`` N, with N after the ``=`` or at the start of the next line) and the move
+path injected after ``# inject move path`` (``signal_async_progress(i)`` and
+``movel(p[...], a=, v=, r=)`` / ``movej([...], ...)`` lines).
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from dataclasses import dataclass, field
 from robot.emulator.motion import Target
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_REG_OFFSET = re.compile(r"global\s+reg_offset_int\s*=\s*(\d+)")
+# ur_rtde writes the offset either after the "=" or at the start of the next line (before the next
+# statement), leaving the comment "# int register offset" in between.
+_REG_OFFSET = re.compile(r"global\s+reg_offset_int\s*=[ \t]*(?:(\d+)|[^\n]*\n[ \t]*(\d+))")
 _MOVE = re.compile(r"^\s*move([lj])\s*\(\s*(p?)\[([^\]]*)\]\s*(.*)\)\s*$")
 _ARG = re.compile(r"\b([avr])\s*=\s*(" + _NUMBER + r")")
 _PROGRAM_NAME = re.compile(r"^\s*def\s+(\w+)\s*\(\s*\)\s*:", re.MULTILINE)
@@ -41,7 +44,7 @@ def parse_program(text: str) -> Program:
     program = Program(name=m.group(1), size_bytes=len(text.encode()))
     m = _REG_OFFSET.search(text)
     if m:
-        program.reg_offset_int = int(m.group(1))
+        program.reg_offset_int = int(m.group(1) or m.group(2))
     lines = text.splitlines()
     for i, line in enumerate(lines):
         if line.strip() == "# inject move path":

@@ -282,6 +282,7 @@ class EmulatorServer:
             if not chunk:
                 return
             buffer += chunk.decode("utf-8", "replace")
+            self.controller.event("script_bytes", count=len(chunk), buffered=len(buffer))
             if len(buffer) > MAX_SCRIPT_BYTES:
                 self.controller.event("script_rejected", reason="larger than 4 MB")
                 buffer = ""

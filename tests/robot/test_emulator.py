@@ -80,7 +80,8 @@ def test_blended_targets_form_one_run_through_every_waypoint():
 
 def test_parse_program_reads_offset_and_injected_path():
     text = (
-        "def rtde_control():\n    global reg_offset_float = 24\n    global reg_offset_int = 24\n"
+        "def rtde_control():\n    global reg_offset_float = # float register offset\n"
+        "24    global reg_offset_int = # int register offset\n24    global force_mode_type = 2\n"
         "    def exec_move_path():\n        # inject move path\n"
         "\tsignal_async_progress(0)\n\tmovel(p[0.1,0.2,0.3,0,3.14,0], a=1.2, v=0.25, r=0.005)\n"
         "\tsignal_async_progress(1)\n\tmovel(p[0.2,0.2,0.3,0,3.14,0], a=0.5, v=0.1, r=0)\n"
@@ -195,6 +196,37 @@ def test_protective_stop_stops_program_and_sync_move_returns_false(emulator, cli
     assert control.reuploadScript()
     assert wait_for(control.isProgramRunning)
     assert control.moveL(start.tolist(), 0.5, 2.0)
+
+
+def test_upper_range_registers_and_movej():
+    rtde_control = pytest.importorskip("rtde_control")
+    rtde_receive = pytest.importorskip("rtde_receive")
+    host = "127.0.0.13"
+    interface = rtde_control.RTDEControlInterface
+    flags = interface.FLAG_UPLOAD_SCRIPT | interface.FLAG_UPPER_RANGE_REGISTERS
+    with EmulatorProcess(host=host) as emu:
+        control = interface(host, 500.0, flags)
+        receive = rtde_receive.RTDEReceiveInterface(host, 500.0, [], False, True)
+        try:
+            programs = [e for e in emu.events() if e["event"] == "program_started"]
+            assert programs[-1]["reg_offset_int"] == 24
+            q_target = [0.2, -1.4, 1.4, -1.6, -1.5708, 0.3]
+            assert control.moveJ(q_target, 1.0, 2.0)
+            assert wait_for(lambda: np.allclose(receive.getActualQ(), q_target, atol=1e-9))
+            motion = emu.motions()[-1]
+            assert motion["kind"] == "movej" and motion["end_reason"] == "done"
+            # The largest joint step is 0.3 rad at 1 rad/s, 2 rad/s^2: 0.3 / 1 + 1 / 2 would be the
+            # trapezoid; 0.3 < 1^2 / 2 so the profile is triangular, 2 * sqrt(0.3 / 2) s.
+            assert motion["end_t"] - motion["start_t"] == pytest.approx(2 * math.sqrt(0.3 / 2), abs=0.02)
+            start = np.array(receive.getActualTCPPose())
+            target = start.copy()
+            target[2] -= 0.03
+            assert control.moveL(target.tolist(), 0.25, 1.2)
+            assert wait_for(lambda: np.allclose(receive.getActualTCPPose()[:3], target[:3], atol=1e-6))
+        finally:
+            control.stopScript()
+            control.disconnect()
+            receive.disconnect()
 
 
 def test_control_channel_rejects_bad_requests(emulator):
