@@ -280,6 +280,8 @@ def write_ros1_bag(
     from rosbags.rosbag1 import Writer
 
     final = Path(path)
+    if final.suffix != ".bag":
+        raise ValueError(f"{final}: a ROS 1 bag must end in .bag (readers tell the versions apart by it)")
     if final.exists():
         raise FileExistsError(f"{final}: exists already, not overwriting")
     final.parent.mkdir(parents=True, exist_ok=True)
