@@ -174,6 +174,8 @@ class URRobot(Robot):
     def connect(self) -> None:
         if self.is_connected:
             return
+        if self._control is not None or self._receive is not None:
+            self.disconnect()   # a lost connection: release the old interfaces first
         host, timeout_s = self.config.host, self.config.connect_timeout_s
         probe_rtde(host, timeout_s)
         check_ready(host, timeout_s)
@@ -309,6 +311,8 @@ class URRobot(Robot):
         rows = build_movel_path(segments)
         if not rows:
             raise ValueError("move_path needs at least one segment with waypoints")
+        # The lock is held per exchange with the client, not for the whole move, so other threads can
+        # read state() or call stop() while the arm moves.
         with self._lock:
             control, receive = self._require()
             safety = receive.getSafetyMode()
@@ -324,39 +328,43 @@ class URRobot(Robot):
             start = np.asarray(receive.getActualTCPPose(), dtype=float)
             self._stop_requested.clear()
             self._moving = True
-            t0 = time.monotonic()
-            try:
-                return self._run_path(control, receive, rows, start, t0)
-            except KeyboardInterrupt:
-                self._stop_now(control)
-                raise
-            finally:
-                self._moving = False
+        t0 = time.monotonic()
+        try:
+            return self._run_path(control, receive, rows, start, t0)
+        except KeyboardInterrupt:
+            self._stop_now(control)
+            raise
+        finally:
+            self._moving = False
 
     def _stop_now(self, control) -> None:
-        try:
-            if control.isConnected():
-                control.stopL(STOP_DECEL_MPS2)
-        except RuntimeError as exc:
-            log.debug("stopL after fault: %s", exc)
+        with self._lock:
+            try:
+                if control.isConnected():
+                    control.stopL(STOP_DECEL_MPS2)
+            except RuntimeError as exc:
+                log.debug("stopL after fault: %s", exc)
 
     def _run_path(self, control, receive, rows: list[list[float]], start: np.ndarray, t0: float) -> MoveResult:
         n = len(rows)
         try:
-            sent = control.moveL(rows, True)
+            with self._lock:
+                sent = control.moveL(rows, True)
         except RuntimeError as exc:
             self._lost_reason = str(exc)
             return self._result(False, f"connection lost while sending the path ({exc})", 0, t0, None)
         if not sent:
-            reason = self._fault_reason(control, receive, time.monotonic() - t0) or "controller refused the path"
-            return self._result(False, reason, 0, t0, receive)
+            with self._lock:
+                reason = self._fault_reason(control, receive, time.monotonic() - t0)
+            return self._result(False, reason or "controller refused the path", 0, t0, receive)
         watchdog_s = _estimate_duration_s(start, rows) * 2.0 + 5.0
         seen_running, progress = False, 0
         while True:
             t = time.monotonic() - t0
             try:
-                reason = self._fault_reason(control, receive, t)
-                status = control.getAsyncOperationProgressEx()
+                with self._lock:
+                    reason = self._fault_reason(control, receive, t)
+                    status = control.getAsyncOperationProgressEx()
             except RuntimeError as exc:
                 reason, status = f"connection lost at t={t:.2f} s ({exc})", None
             if reason:
@@ -365,8 +373,7 @@ class URRobot(Robot):
                 else:
                     self._stop_now(control)
                 return self._result(False, reason, progress, t0, receive)
-            running = status.isAsyncOperationRunning()
-            if running:
+            if status.isAsyncOperationRunning():
                 seen_running = True
                 progress = max(progress, int(status.progress()))
             elif seen_running or t > 1.0:
@@ -386,9 +393,10 @@ class URRobot(Robot):
         tolerance = self.config.final_pose_tolerance_m
         deadline = time.monotonic() + 0.5
         while True:
-            T = pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
+            with self._lock:
+                T = pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
+                resting = _speed_norm(receive.getActualTCPSpeed()) < RESTING_SPEED_MPS
             error_m = float(np.linalg.norm(T[:3, 3] - target))
-            resting = _speed_norm(receive.getActualTCPSpeed()) < RESTING_SPEED_MPS
             if (error_m <= tolerance and resting) or time.monotonic() > deadline:
                 break
             time.sleep(WATCH_PERIOD_S)
@@ -406,9 +414,13 @@ class URRobot(Robot):
             try:
                 # Give the stop time to settle so the pose read back is where the arm rests.
                 deadline = time.monotonic() + 1.0
-                while time.monotonic() < deadline and _speed_norm(receive.getActualTCPSpeed()) > RESTING_SPEED_MPS:
+                while time.monotonic() < deadline:
+                    with self._lock:
+                        if _speed_norm(receive.getActualTCPSpeed()) <= RESTING_SPEED_MPS:
+                            break
                     time.sleep(WATCH_PERIOD_S)
-                T = pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
+                with self._lock:
+                    T = pose_vector_to_matrix(np.asarray(receive.getActualTCPPose(), dtype=float))
             except RuntimeError:
                 T = None
         log.warning("move stopped: %s", reason)

@@ -173,10 +173,17 @@ def test_stop_from_another_thread_issues_stopl(emulator, ready):
     T_start = ready.get_tcp_pose()
     T_end = T_start.copy()
     T_end[:3, 3] += (0.0, 0.1, 0.0)
-    timer = threading.Timer(0.2, ready.stop)
+    seen = {}
+
+    def operator() -> None:
+        seen["state"] = ready.state()      # readable while the arm moves
+        ready.stop()
+
+    timer = threading.Timer(0.2, operator)
     timer.start()
     result = ready.move_path([PathSegment([T_end], speed_mps=0.1, accel_mps2=1.0)])
     timer.join()
+    assert seen["state"].moving and seen["state"].program_running
     assert not result.ok and result.stopped and "stopped by request" in result.reason
     names = [c["name"] for c in emulator.commands()]
     assert names[-2:] == ["move_path", "stopl"]
