@@ -23,23 +23,20 @@ def annotate(color_rgb: np.ndarray, result: TrackResult) -> np.ndarray:
     if result.aoi_px is not None:
         x, y, w, hh = (int(v) for v in result.aoi_px)
         cv2.rectangle(img, (x, y), (x + w - 1, y + hh - 1), AOI_RGB, thick)
-    if len(result.maxima_px):
-        pts = np.round(result.maxima_px).astype(np.int32)
-        r = max(1, thick)
-        for u, v in pts:
-            cv2.circle(img, (int(u), int(v)), r, MAXIMA_RGB, -1)
     if result.found and len(result.line_px) >= 2:
         poly = np.round(result.line_px).astype(np.int32).reshape(-1, 1, 2)
-        cv2.polylines(img, [poly], False, LINE_RGB, thick + 1, cv2.LINE_AA)
-    label = (
-        f"#{result.frame} {result.mode} "
-        + (
-            f"found {result.shape} conf {result.confidence:.2f} depth {result.max_deformation_m * 1000:.1f} mm"
-            if result.found
-            else f"no deformation{': ' + result.reason if result.reason else ''}"
-        )
-    )
-    scale = 0.45 * h / 480
-    cv2.putText(img, label, (8, int(22 * h / 480)), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 2, cv2.LINE_AA)
-    cv2.putText(img, label, (8, int(22 * h / 480)), cv2.FONT_HERSHEY_SIMPLEX, scale, TEXT_RGB, thick, cv2.LINE_AA)
+        cv2.polylines(img, [poly], False, LINE_RGB, 2 * thick + 1, cv2.LINE_AA)
+    # The maxima go on top of the line, as in the paper's figures, so both stay visible.
+    for u, v in np.round(result.maxima_px).astype(np.int32):
+        cv2.circle(img, (int(u), int(v)), max(1, thick - 1), MAXIMA_RGB, -1)
+    if result.found:
+        label = (f"#{result.frame} {result.mode}: {result.shape}, {result.max_deformation_m * 1000:.1f} mm deep, "
+                 f"confidence {result.confidence:.2f}")
+    else:
+        label = f"#{result.frame} {result.mode}: no deformation" + (f" ({result.reason})" if result.reason else "")
+    scale = 0.42 * h / 480
+    (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+    tw = min(tw, img.shape[1] - 8)
+    cv2.rectangle(img, (4, 4), (12 + tw, 12 + th + base), (0, 0, 0), -1)
+    cv2.putText(img, label, (8, 8 + th), cv2.FONT_HERSHEY_SIMPLEX, scale, TEXT_RGB, thick, cv2.LINE_AA)
     return img

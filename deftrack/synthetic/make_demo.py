@@ -1,6 +1,6 @@
 """Rebuild the bundled demo: ``python -m deftrack.synthetic.make_demo [--out DIR]``.
 
-A D415-like camera 0.6 m above the table watches a sponge being pressed: two frames undeformed, then a
+A D415-like camera 0.36 m above the table watches a sponge being pressed: two frames undeformed, then a
 groove 20 deg from the image's vertical appears and deepens to 10 mm over four frames and holds. The
 frames are rendered with noise and a few holes, written through the RealSense SDK's own recorder
 (``demo.db3``), with the scene's ground truth (``demo_truth.json``), the cell's eye-to-hand calibration
@@ -25,7 +25,8 @@ DEMO_PRESS_FRAMES = 4
 def demo_spec():
     from deftrack.synthetic.scene import SceneSpec
 
-    return SceneSpec(width=640, height=480, groove="line", groove_angle_deg=20.0, groove_offset_m=0.008,
+    return SceneSpec(width=640, height=480, camera_height_m=0.36, groove="line", groove_angle_deg=20.0,
+                     groove_offset_m=0.008,
                      groove_depth_m=0.010, groove_width_m=0.016, noise=True, hole_fraction=0.01, seed=7)
 
 
@@ -47,6 +48,7 @@ def build_demo(out_dir: Path = DATA_DIR) -> dict[str, Path]:
         "calibration": out_dir / "demo_calibration.yaml",
         "picture": out_dir / "annotated_demo.png",
     }
+    paths["recording"].unlink(missing_ok=True)  # the recorder never overwrites
     write_realsense_recording(paths["recording"], (r.frame for r in rendered))
     last = rendered[-1]
     last.truth.save(paths["truth"])
