@@ -78,37 +78,53 @@ class LineModel:
         return np.column_stack([self.s, self.t] if self.scan == "rows" else [self.t, self.s])
 
 
-def extend_along(model: LineModel, defo: np.ndarray, origin_px: tuple[int, int], floor_m: float) -> LineModel:
-    """Follow the fitted curve beyond its supporting maxima while the deformation under it stays deeper
-    than ``floor_m`` inside the AOI: where the groove runs out through the object's side, the last
-    scan lines have no surface on one side and give no maximum, but the groove is still there."""
+def extend_along(model: LineModel, defo: np.ndarray, origin_px: tuple[int, int], floor_m: float,
+                 deepest_m: float, half_window_px: int) -> LineModel:
+    """Follow the groove beyond the supporting maxima, to its fading ends or out through the object's
+    side (where scan lines have no surface on one side, so ``scan_maxima`` skips them).
+
+    On each further scan line the deepest point within ``half_window_px`` of the fitted curve counts
+    while it is deeper than ``floor_m``, not deeper than 1.5 x ``deepest_m`` (that would be the object's
+    side wall) and not at the window's edge; the run of such lines next to the fitted span is added and
+    the curve is re-fitted (same degree) through its samples and these points.
+    """
     if model.curve is None:
         return model
     x0, y0 = origin_px
-    h, w = defo.shape
-    t0, n_t, s0, n_s = (y0, h, x0, w) if model.scan == "rows" else (x0, w, y0, h)
+    d = defo if model.scan == "rows" else defo.T
+    n_t, n_s = d.shape
+    t0, s0 = (y0, x0) if model.scan == "rows" else (x0, y0)
     t_all = np.arange(t0, t0 + n_t, dtype=np.float64)
-    s_all = model.curve(t_all)
-    si = np.rint(s_all).astype(np.int64) - s0
-    inside = (si >= 0) & (si < n_s)
-    ti = np.arange(n_t)
-    vals = np.full(n_t, -1.0)
-    if model.scan == "rows":
-        vals[inside] = defo[ti[inside], si[inside]]
-    else:
-        vals[inside] = defo[si[inside], ti[inside]]
-    ok = vals >= floor_m
+    s_pred = model.curve(t_all)
+    si = np.rint(s_pred).astype(np.int64) - s0
+    k = half_window_px
+    win = np.clip(si[:, None] + np.arange(-k, k + 1)[None, :], 0, n_s - 1)
+    vals = d[np.arange(n_t)[:, None], win]
+    j = vals.argmax(axis=1)
+    peak = vals[np.arange(n_t), j]
+    wts = np.maximum(vals - 0.5 * peak[:, None], 0.0)
+    s_meas = (wts * win).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12) + s0
+    ok = ((si >= 0) & (si < n_s) & (peak >= floor_m) & (peak <= 1.5 * deepest_m)
+          & (np.abs(j - k) < k))
     lo = int(model.t[0] - t0)
     hi = int(model.t[-1] - t0)
-    while lo > 0 and ok[lo - 1]:
-        lo -= 1
-    while hi < n_t - 1 and ok[hi + 1]:
-        hi += 1
-    if lo == int(model.t[0] - t0) and hi == int(model.t[-1] - t0):
+    bad = np.flatnonzero(~ok)
+    new_lo = int(bad[bad < lo].max()) + 1 if np.any(bad < lo) else 0
+    new_hi = int(bad[bad > hi].min()) - 1 if np.any(bad > hi) else n_t - 1
+    if new_lo >= lo and new_hi <= hi:
         return model
-    ts = t_all[lo:hi + 1]
-    return LineModel(model.scan, ts, s_all[lo:hi + 1], model.shape, model.degree, model.inliers, model.rms_px,
-                     model.curve)
+    ext = np.r_[np.arange(new_lo, lo), np.arange(hi + 1, new_hi + 1)]
+    t_fit = np.r_[model.t, t_all[ext]]
+    s_fit = np.r_[model.s, s_meas[ext]]
+    if isinstance(model.curve, Poly):
+        curve = Poly(t_fit, s_fit, max(1, model.degree))
+    else:
+        from scipy.interpolate import make_smoothing_spline
+
+        order = np.argsort(t_fit)
+        curve = make_smoothing_spline(t_fit[order], s_fit[order])
+    ts = t_all[new_lo:new_hi + 1]
+    return LineModel(model.scan, ts, curve(ts), model.shape, model.degree, model.inliers, model.rms_px, curve)
 
 
 def scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m: float,

@@ -156,8 +156,8 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
             res.reason = fitted
             res.timings_ms = clock.total()
             return res
-        model = extend_along(fitted, defo, det.origin_px, floor)
-        support = maxima.value_m[model.inliers]
+        support = maxima.value_m[fitted.inliers]
+        model = extend_along(fitted, defo, det.origin_px, floor, float(support.max()), half)
         median_def = float(np.median(support))
         res.max_deformation_m = float(support.max())
         if median_def < tcfg.min_deformation_m:
