@@ -19,8 +19,8 @@ position of the maximum along it. The errors of a maximum are along its scan lin
    deviate from the straight line by at least 2 px somewhere along the span.
    ``curve="spline"`` fits a smoothing spline (GCV) to the inliers of that best polynomial instead.
 3. Only maxima at least half as deep as their median take part in 1-2 (the rounded, fading ends of a
-   groove would bend the fit); ``extend_along`` then follows the fitted curve into those ends, and to
-   where the groove leaves the object, while the deformation under it stays above the floor.
+   groove would bend the fit); ``extend_along`` then follows the groove's ridge next to the fitted
+   curve into those ends, and to where the groove leaves the object, and re-fits through it.
 """
 
 from __future__ import annotations
