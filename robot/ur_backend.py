@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from deftrack.transforms import check_transform, matrix_to_pose_vector, pose_vector_to_matrix
+from deftrack.transforms import check_transform, matrix_to_pose_vector, pose_vector_to_matrix, rotation_angle_deg
 from robot.base import ConnectionLost, MoveResult, PathSegment, ProtectiveStop, Robot, RobotError, RobotState
 from robot.config import RobotConfig
 
@@ -405,8 +405,10 @@ class URRobot(Robot):
                               duration_s=time.monotonic() - t0,
                               reason=f"final pose {error_m * 1000:.1f} mm from the last waypoint "
                                      f"(tolerance {tolerance * 1000:.1f} mm)")
+        R_target = pose_vector_to_matrix(np.asarray(last_row[:6]))[:3, :3]
         return MoveResult(ok=True, final_T_base_tcp=T, waypoints_done=n, duration_s=time.monotonic() - t0,
-                          extra={"final_error_m": error_m})
+                          extra={"final_error_m": error_m,
+                                 "final_error_deg": rotation_angle_deg(R_target.T @ T[:3, :3])})
 
     def _result(self, ok: bool, reason: str, progress: int, t0: float, receive) -> MoveResult:
         T = None

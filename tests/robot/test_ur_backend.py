@@ -111,6 +111,7 @@ def test_multi_waypoint_linear_path_follows_the_polyline(emulator, ready):
     assert distance_to_polyline(samples[:, 1:4], vertices).max() < 1e-3
     assert np.linalg.norm(samples[-1, 1:4] - wps[-1][:3, 3]) < 1e-4
     assert np.linalg.norm(result.final_T_base_tcp[:3, 3] - wps[-1][:3, 3]) < 1e-4
+    assert result.extra["final_error_m"] < 1e-4 and result.extra["final_error_deg"] < 1e-3
     # Every corner was visited (the path is not cut short or straightened).
     for corner in vertices[1:]:
         assert np.linalg.norm(samples[:, 1:4] - corner, axis=1).min() < 1e-3
