@@ -77,3 +77,9 @@ class StreamPairer:
             qa.popleft()
             qb.popleft()
             yield (a, b) if a_s == COLOR else (b, a)
+        # One stream has stopped (or lags): keep only the newest few of the other.
+        for s in (COLOR, DEPTH):
+            q = self._queues[s]
+            while not self._queues[1 - s] and len(q) > self.max_pending:
+                q.popleft()
+                self.unpaired[s] += 1
