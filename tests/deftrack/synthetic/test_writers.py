@@ -1,0 +1,138 @@
+"""The recording writers: what they put in the file, and that they never leave a half-written file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deftrack.frames import Intrinsics, RGBDFrame
+from deftrack.synthetic.write_realsense import write_realsense_recording
+from deftrack.synthetic.write_rosbag import DepthCamera, write_ros1_bag, write_ros2_bag
+
+pytestmark = pytest.mark.timeout(60)
+
+INTR = Intrinsics(32, 24, 30.0, 30.0, 15.5, 11.5)
+
+
+def frame(i: int, depth_scale_m: float = 0.001, intr: Intrinsics = INTR) -> RGBDFrame:
+    color = np.full((intr.height, intr.width, 3), (10 * i, 100, 200), np.uint8)
+    depth = np.full((intr.height, intr.width), 1000 + i, np.uint16)
+    return RGBDFrame(color, depth, depth_scale_m, intr, 5.0 + i / 30, i)
+
+
+def failing_frames(n_good: int):
+    for i in range(n_good):
+        yield frame(i)
+    raise RuntimeError("renderer crashed")
+
+
+def topics_of(path) -> dict[str, tuple[str, int]]:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        return {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+
+
+def test_ros2_bag_has_realsense_ros_topics(tmp_path):
+    path = tmp_path / "bag"
+    write_ros2_bag(path, (frame(i) for i in range(3)))
+    assert (path / "metadata.yaml").is_file()
+    assert topics_of(path) == {
+        "/camera/camera/color/image_raw": ("sensor_msgs/msg/Image", 3),
+        "/camera/camera/color/camera_info": ("sensor_msgs/msg/CameraInfo", 3),
+        "/camera/camera/aligned_depth_to_color/image_raw": ("sensor_msgs/msg/Image", 3),
+        "/camera/camera/aligned_depth_to_color/camera_info": ("sensor_msgs/msg/CameraInfo", 3),
+    }
+
+
+def test_ros1_bag_with_unaligned_depth_stream(tmp_path):
+    path = tmp_path / "r1.bag"
+    depth_intr = Intrinsics(20, 16, 18.0, 18.0, 9.5, 7.5)
+    raw = np.full((16, 20), 900, np.uint16)
+    write_ros1_bag(path, (frame(i) for i in range(2)), unaligned_depth=(raw for _ in range(2)),
+                   depth_camera=DepthCamera(depth_intr, np.eye(4)))
+    topics = topics_of(path)
+    assert topics["/camera/depth/image_rect_raw"] == ("sensor_msgs/msg/Image", 2)
+    assert topics["/camera/depth/camera_info"] == ("sensor_msgs/msg/CameraInfo", 2)
+    assert topics["/tf_static"] == ("tf2_msgs/msg/TFMessage", 1)
+    assert topics["/camera/aligned_depth_to_color/image_raw"] == ("sensor_msgs/msg/Image", 2)
+
+
+def test_16uc1_is_millimetres_whatever_the_frame_scale(tmp_path):
+    """A frame in 0.25 mm units is written as ROS millimetres."""
+    from deftrack.sources.rosbag_source import RosbagSource
+
+    f = frame(0, depth_scale_m=0.00025)
+    write_ros2_bag(tmp_path / "bag", [f])
+    with RosbagSource(tmp_path / "bag") as source:
+        (got,) = list(source)
+    assert got.depth_scale_m == 0.001
+    assert int(got.depth[0, 0]) == 250  # 1000 * 0.25 mm
+
+
+@pytest.mark.parametrize("kind", ["ros2", "ros2_mcap", "ros1", "realsense"])
+def test_no_half_file_on_error(tmp_path, kind):
+    target = {"ros2": tmp_path / "bag", "ros2_mcap": tmp_path / "bag", "ros1": tmp_path / "r.bag",
+              "realsense": tmp_path / "r.db3"}[kind]
+    with pytest.raises(RuntimeError, match="renderer crashed"):
+        if kind == "ros1":
+            write_ros1_bag(target, failing_frames(2))
+        elif kind == "realsense":
+            write_realsense_recording(target, failing_frames(2))
+        else:
+            write_ros2_bag(target, failing_frames(2), storage="mcap" if kind == "ros2_mcap" else "sqlite3")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_refuses_to_overwrite(tmp_path):
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "r.bag").write_bytes(b"x")
+    (tmp_path / "r.db3").write_bytes(b"x")
+    with pytest.raises(FileExistsError):
+        write_ros2_bag(tmp_path / "bag", [frame(0)])
+    with pytest.raises(FileExistsError):
+        write_ros1_bag(tmp_path / "r.bag", [frame(0)])
+    with pytest.raises(FileExistsError):
+        write_realsense_recording(tmp_path / "r.db3", [frame(0)])
+    assert (tmp_path / "r.bag").read_bytes() == b"x"
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="must end in .bag"):
+        write_ros1_bag(tmp_path / "r.db3", [frame(0)])
+    with pytest.raises(ValueError, match="writes .db3 files only"):
+        write_realsense_recording(tmp_path / "r.bag", [frame(0)])
+    with pytest.raises(ValueError, match="storage must be 'sqlite3' or 'mcap'"):
+        write_ros2_bag(tmp_path / "b", [frame(0)], storage="zip")
+    with pytest.raises(ValueError, match="depth_encoding must be 16UC1 or 32FC1"):
+        write_ros2_bag(tmp_path / "c", [frame(0)], depth_encoding="8UC1")
+    with pytest.raises(ValueError, match="give both or neither"):
+        write_ros2_bag(tmp_path / "d", [frame(0)], unaligned_depth=[frame(0).depth])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_realsense_recording_checks_its_frames(tmp_path):
+    with pytest.raises(ValueError, match="not after the previous frame's"):
+        write_realsense_recording(tmp_path / "a.db3", [frame(1), frame(0)])
+    other = Intrinsics(16, 12, 15.0, 15.0, 7.5, 5.5)
+    with pytest.raises(ValueError, match="frame 1: 16x12, the recording is 32x24"):
+        write_realsense_recording(tmp_path / "b.db3", [frame(0), frame(1, intr=other)])
+    with pytest.raises(ValueError, match="no frames to record"):
+        write_realsense_recording(tmp_path / "c.db3", [])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_realsense_recording_plays_every_frame(tmp_path):
+    """The SDK recorder keeps every frameset fed (no extra frame needed) and playback returns them all."""
+    from deftrack.sources.realsense_file import RealSenseFileSource
+
+    n = 12
+    path = tmp_path / "rec.db3"
+    assert write_realsense_recording(path, (frame(i) for i in range(n))) == n
+    with RealSenseFileSource(path) as source:
+        got = list(source)
+    assert [g.meta["depth_frame_number"] for g in got] == list(range(n))
+    assert [int(g.depth[0, 0]) for g in got] == [1000 + i for i in range(n)]
+    assert [int(g.color_rgb[0, 0, 0]) for g in got] == [10 * i for i in range(n)]
+    np.testing.assert_allclose([g.stamp_s for g in got], [5.0 + i / 30 for i in range(n)], atol=1e-6)
