@@ -7,6 +7,7 @@ and the pattern is sampled there. Then blur and Gaussian intensity noise, as a r
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -128,3 +129,15 @@ class SimCamera:
         for _ in range(max(1, frames)):
             acc += self.renderer.render(T, self.rng)
         return np.clip(np.rint(acc / max(1, frames)), 0, 255).astype(np.uint8)
+
+
+class RobotSimCamera:
+    """A :class:`SimCamera` that follows a robot: ``flange_pose()`` returns the (4, 4) T_base_flange now."""
+
+    def __init__(self, camera: SimCamera, flange_pose: Callable[[], np.ndarray]) -> None:
+        self.camera = camera
+        self.flange_pose = flange_pose
+        self.intrinsics = camera.intrinsics
+
+    def grab(self, frames: int = 1) -> np.ndarray:
+        return self.camera.grab(self.flange_pose(), frames)

@@ -117,3 +117,27 @@ def make_synthetic_dataset(folder: str | Path, spec: SyntheticSpec, board: Board
         reported = perturb(T_base_flange @ T_flange_tcp, rng, spec.robot_noise_m, spec.robot_noise_deg)
         writer.add(image, reported)
     return cell
+
+
+def cell_around_robot(setup: str, T_base_flange_start: np.ndarray, board: BoardSpec | None = None,
+                      distance_m: float = 0.5) -> SimCell:
+    """A cell in which the camera sees the board squarely at the robot's start flange pose.
+
+    eye_to_hand: the board rides 20 mm beyond the flange, tilted 45 deg about the flange y axis so the
+    camera, ``distance_m`` along the board's normal, stands beside the robot rather than under the tool.
+    eye_in_hand: the camera is on the default bracket; the board lies ``distance_m`` ahead of it.
+    """
+    board = board or default_board()
+    c = board.center_board_m
+    if setup == "eye_to_hand":
+        R = rotvec_to_matrix([0.0, np.radians(45.0), 0.0]) @ rotvec_to_matrix([np.pi, 0.0, 0.0])
+        T_flange_board = make_transform(R, np.array([0.0, 0.0, 0.02]) - R @ c)
+        T_board_camera = make_transform(rotvec_to_matrix([0.0, 0.0, np.radians(90.0)]), c - [0.0, 0.0, distance_m])
+        T_base_camera = T_base_flange_start @ T_flange_board @ T_board_camera
+        return SimCell("eye_to_hand", T_base_camera=T_base_camera, T_flange_board=T_flange_board)
+    if setup == "eye_in_hand":
+        T_flange_camera = default_cell("eye_in_hand", board).T_flange_camera
+        T_camera_board = make_transform(np.eye(3), np.array([0.0, 0.0, distance_m]) - c)
+        T_base_board = T_base_flange_start @ T_flange_camera @ T_camera_board
+        return SimCell("eye_in_hand", T_flange_camera=T_flange_camera, T_base_board=T_base_board)
+    raise ValueError(f"setup: expected 'eye_to_hand' or 'eye_in_hand', got {setup!r}")

@@ -42,6 +42,12 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--translation-m", type=float, default=0.1, help="auto: translation along each axis")
     c.add_argument("--speed-mps", type=float, default=0.1, help="linear speed of the moves")
     c.add_argument("--frames", type=int, default=3, help="frames averaged per sample")
+    c.add_argument("--settle-s", type=float, default=0.3, help="wait after each move before grabbing")
+    c.add_argument("--pivot-m", type=float, default=None,
+                   help="auto: rotate about this point on the tool z axis (default 0 eye-to-hand, 0.4 eye-in-hand)")
+    c.add_argument("--tcp-offset", type=float, nargs=6, default=None, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+                   help="TCP to make active, in the flange frame (UR pose vector; default the flange, or the "
+                        "board centre with the sim camera eye-to-hand)")
     c.add_argument("--board", default=None, help="board.yaml (default: the 10x7 ChArUco board)")
     c.add_argument("--model", default="ur5e", help="UR model for the reach checks")
     c.add_argument("--seed", type=int, default=0, help="sim camera noise seed")
@@ -134,8 +140,8 @@ def run_capture(args: argparse.Namespace) -> int:
 
     opts = CaptureOptions(setup=args.setup, poses=args.poses, count=args.count, rotation_deg=args.rotation_deg,
                           translation_m=args.translation_m, speed_mps=args.speed_mps, frames=args.frames,
-                          model=args.model, seed=args.seed)
-    result = capture_from_cli(args.robot, args.host, args.camera, args.out, opts, args.board)
+                          settle_s=args.settle_s, pivot_m=args.pivot_m, model=args.model, seed=args.seed)
+    result = capture_from_cli(args.robot, args.host, args.camera, args.out, opts, args.board, args.tcp_offset)
     print(f"captured {result.stored} samples into {args.out} ({result.dropped} views dropped, "
           f"{result.skipped} poses skipped as unreachable)")
     return 0
