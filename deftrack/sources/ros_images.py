@@ -147,7 +147,7 @@ def intrinsics_from_camera_info(msg: object) -> Intrinsics:
 
 #: our model names -> CameraInfo.distortion_model when writing.
 DISTORTION_TO_ROS = {
-    "none": "plumb_bob",
+    "none": "none",
     "brown_conrady": "plumb_bob",
     "plumb_bob": "plumb_bob",
     "inverse_brown_conrady": "inverse_brown_conrady",

@@ -55,7 +55,9 @@ def assert_same_frames(got: list[RGBDFrame], expected: list[RGBDFrame], intrinsi
         assert g.stamp_s == pytest.approx(e.stamp_s, abs=1e-6)
         assert g.aligned
         gi, ei = g.intrinsics, e.intrinsics
-        assert (gi.width, gi.height, gi.model) == (ei.width, ei.height, ei.model)
+        assert (gi.width, gi.height) == (ei.width, ei.height)
+        # The SDK records a camera without distortion as plumb_bob with zero coefficients.
+        assert gi.model == ei.model or not (gi.has_distortion or ei.has_distortion)
         np.testing.assert_allclose([gi.fx, gi.fy, gi.ppx, gi.ppy], [ei.fx, ei.fy, ei.ppx, ei.ppy], atol=intrinsics_tol)
         np.testing.assert_allclose(gi.coeffs, ei.coeffs, atol=1e-7)
 
