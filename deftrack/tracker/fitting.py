@@ -13,10 +13,11 @@ position of the maximum along it. The errors of a maximum are along its scan lin
 1. RANSAC on pairs of maxima: the line with most maxima within ``ransac_threshold_px``; then least
    squares on its inliers, twice.
 2. Curve (``curve="auto"``/"polynomial"): polynomials of degree 2..``max_poly_degree``, each grown
-   from the line's inliers by re-fitting on the points within the threshold. The degree is chosen by
-   a robust BIC: ``sum(min(r^2, thr^2)) / sigma^2 + (degree + 1) * ln(n)`` over all maxima, with
-   ``sigma`` the inlier residual scale of the most flexible fit (at least 0.5 px); a curve must also
-   deviate from the straight line by at least 2 px somewhere along the span.
+   from the previous degree's inliers by re-fitting on the points within the threshold. The degree is
+   chosen by a robust BIC: ``sum(min(r^2, thr^2)) / sigma^2 + (degree + 1) * ln(n)`` over the maxima,
+   with ``sigma`` the inlier residual scale of the quadratic fit (at least 0.5 px); higher degrees are
+   tried while each one lowers the criterion. A curve must also deviate from the straight line by at
+   least 2 px somewhere along the span.
    ``curve="spline"`` fits a smoothing spline (GCV) to the inliers of that best polynomial instead.
 3. Only maxima at least half as deep as their median take part in 1-2 (the rounded, fading ends of a
    groove would bend the fit); ``extend_along`` then follows the groove's ridge next to the fitted
@@ -267,20 +268,27 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
         got = 0 if inl is None else int(inl.sum())
         return f"no line through the deepest points ({got} of {t.size} agree, need {cfg.min_line_points})"
     fits = {1: _grow_poly(t, s, inl, 1, thr)}
-    if cfg.curve != "never":
-        for deg in range(2, cfg.max_poly_degree + 1):
-            if fits[deg - 1][1].sum() > deg + 3:
-                fits[deg] = _grow_poly(t, s, fits[deg - 1][1], deg, thr)
-    top = max(fits)
-    r_top = fits[top][0](t[fits[top][1]]) - s[fits[top][1]]
-    sigma = max(float(np.std(r_top)), _SIGMA_FLOOR_PX)
     n = t.size
+    degree = 1
+    if cfg.curve != "never" and cfg.max_poly_degree >= 2 and fits[1][1].sum() > 5:
+        fits[2] = _grow_poly(t, s, fits[1][1], 2, thr)
+        r2 = fits[2][0](t[fits[2][1]]) - s[fits[2][1]]
+        sigma = max(float(np.std(r2)), _SIGMA_FLOOR_PX)
 
-    def criterion(deg: int) -> float:
-        r = fits[deg][0](t) - s
-        return float(np.minimum(r * r, thr * thr).sum() / (sigma * sigma) + (deg + 1) * np.log(n))
+        def criterion(deg: int) -> float:
+            r = fits[deg][0](t) - s
+            return float(np.minimum(r * r, thr * thr).sum() / (sigma * sigma) + (deg + 1) * np.log(n))
 
-    degree = min(fits, key=criterion) if cfg.curve != "never" else 1
+        best = criterion(1)
+        for deg in range(2, cfg.max_poly_degree + 1):
+            if deg not in fits:
+                if fits[deg - 1][1].sum() <= deg + 3:
+                    break
+                fits[deg] = _grow_poly(t, s, fits[deg - 1][1], deg, thr)
+            c = criterion(deg)
+            if c >= best:
+                break
+            best, degree = c, deg
     if degree > 1:
         t_span = np.linspace(t[fits[degree][1]].min(), t[fits[degree][1]].max(), 50)
         sagitta = np.abs(fits[degree][0](t_span) - fits[1][0](t_span)).max()
