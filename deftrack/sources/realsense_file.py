@@ -4,9 +4,10 @@ with pyrealsense2, every frame, depth aligned to colour by ``rs.align``.
 Non-real-time playback is switched on before the pipeline starts (on the resolved profile), otherwise
 the first framesets are played in real time and dropped. The pipeline's framesets repeat the latest
 frame of the other stream; each new frame goes once into the same timestamp pairing as the ROS bag
-reader, and each pair becomes a frameset for ``rs.align``. The end of the file is
-``try_wait_for_frames`` returning False. No SDK thread ever calls back into Python (a callback that
-needs the GIL while the main thread sits in a blocking SDK call deadlocks).
+reader, and each pair becomes a frameset for ``rs.align`` (depth recorded registered already - same
+intrinsics, identity extrinsics - is passed through as recorded). The end of the file is
+``try_wait_for_frames`` returning False with the playback stopped. No SDK thread ever calls back into
+Python (a callback that needs the GIL while the main thread sits in a blocking SDK call deadlocks).
 """
 
 from __future__ import annotations
