@@ -28,6 +28,7 @@ source:                     # recordings (ROS 1/2 bags, RealSense SDK .bag/.db3)
   info_topic: ""
   depth_info_topic: ""
   pair_tolerance_s: 0.02    # colour and depth closer than this in time form one frame
+  float_depth_scale_m: 0.0001   # 32FC1 depth (metres) is stored in steps of this size
 
 detection:                  # Algorithm 1: the white object
   hsv_low: [0, 0, 150]      # OpenCV HSV: H 0-179, S 0-255, V 0-255
@@ -44,6 +45,10 @@ tracker:
   scan: auto                # scan lines: auto | rows | columns
   ransac_iterations: 200
   ransac_threshold_px: 2.0
+  surface_inlier_m: 0.0015  # surface fit: points this close to the surface are inliers
+  surface_iterations: 64    # surface fit: RANSAC iterations
+  min_line_points: 10       # a line needs at least this many supporting scan-line maxima
+  max_jump_px: 8.0          # smoothing over time restarts when the line moves more than this
   curve: auto               # auto (a curve where a line does not fit) | never | polynomial | spline
   max_poly_degree: 3
   smoothing_alpha: 0.5      # weight of the newest frame when smoothing the line over time
