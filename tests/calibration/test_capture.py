@@ -70,7 +70,7 @@ def test_capture_through_the_ur_emulator(tmp_path) -> None:
 
     host = "127.0.0.47"
     with EmulatorProcess(host=host):
-        opts = CaptureOptions(setup="eye_to_hand", count=7, settle_s=0.05, frames=1, speed_mps=0.25,
+        opts = CaptureOptions(setup="eye_to_hand", count=7, rotation_deg=15.0, settle_s=0.05, frames=1, speed_mps=0.25,
                               accel_mps2=1.0)
         result = capture_from_cli("ur", host, "sim", tmp_path / "set", opts)
     assert result.stored == 7 and result.skipped == 0
