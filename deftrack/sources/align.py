@@ -36,8 +36,8 @@ def _distort(intr: Intrinsics, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray
     return x * f + 2 * p1 * x * y + p2 * (r2 + 2 * x * x), y * f + 2 * p2 * x * y + p1 * (r2 + 2 * y * y)
 
 
-def deproject(intr: Intrinsics, u: np.ndarray, v: np.ndarray, z_m: np.ndarray) -> np.ndarray:
-    """Pixels (u, v) at depth z -> (N, 3) points in that camera's optical frame, metres."""
+def _normalised(intr: Intrinsics, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (u, v) -> undistorted normalised image coordinates (x/z, y/z)."""
     x = (np.asarray(u, dtype=float) - intr.ppx) / intr.fx
     y = (np.asarray(v, dtype=float) - intr.ppy) / intr.fy
     if not _is_pinhole(intr):
@@ -51,6 +51,12 @@ def deproject(intr: Intrinsics, u: np.ndarray, v: np.ndarray, z_m: np.ndarray) -
             x, y = _distort(intr, x, y)
         else:
             raise ValueError(f"deprojection with distortion model {intr.model!r} is not supported")
+    return x, y
+
+
+def deproject(intr: Intrinsics, u: np.ndarray, v: np.ndarray, z_m: np.ndarray) -> np.ndarray:
+    """Pixels (u, v) at depth z -> (N, 3) points in that camera's optical frame, metres."""
+    x, y = _normalised(intr, u, v)
     z = np.asarray(z_m, dtype=float)
     return np.stack([x * z, y * z, z], axis=-1)
 
@@ -58,7 +64,11 @@ def deproject(intr: Intrinsics, u: np.ndarray, v: np.ndarray, z_m: np.ndarray) -
 def project(intr: Intrinsics, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3) points in the camera's optical frame (z > 0) -> pixel coordinates (u, v)."""
     P = np.asarray(points, dtype=float)
-    x, y = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
+    return _project_xyz(intr, P[:, 0], P[:, 1], P[:, 2])
+
+
+def _project_xyz(intr: Intrinsics, X: np.ndarray, Y: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    x, y = X / Z, Y / Z
     if not _is_pinhole(intr):
         if intr.model not in ("brown_conrady", "plumb_bob", "modified_brown_conrady"):
             raise ValueError(f"projection with distortion model {intr.model!r} is not supported")
@@ -93,14 +103,19 @@ def align_depth_to_color(
     z = depth[v, u].astype(float) * depth_scale_m
     R, t = T[:3, :3], T[:3, 3]
 
-    centre = deproject(depth_intrinsics, u, v, z) @ R.T + t
-    lo = deproject(depth_intrinsics, u - 0.5, v - 0.5, z) @ R.T + t
-    hi = deproject(depth_intrinsics, u + 0.5, v + 0.5, z) @ R.T + t
-    in_front = (centre[:, 2] > 0) & (lo[:, 2] > 0) & (hi[:, 2] > 0)
-    centre, lo, hi = centre[in_front], lo[in_front], hi[in_front]
-    ua, va = project(color_intrinsics, lo)
-    ub, vb = project(color_intrinsics, hi)
-    uc, vc = project(color_intrinsics, centre)
+
+    def to_color(du: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # Component-wise: (N, 3) @ (3, 3) does not reach BLAS and is several times slower.
+        x, y = _normalised(depth_intrinsics, u + du, v + du)
+        x, y = x * z, y * z
+        return tuple(R[i, 0] * x + R[i, 1] * y + R[i, 2] * z + t[i] for i in range(3))
+
+    centre, lo, hi = to_color(0.0), to_color(-0.5), to_color(0.5)
+    in_front = (centre[2] > 0) & (lo[2] > 0) & (hi[2] > 0)
+    centre, lo, hi = ([c[in_front] for c in p] for p in (centre, lo, hi))
+    ua, va = _project_xyz(color_intrinsics, *lo)
+    ub, vb = _project_xyz(color_intrinsics, *hi)
+    uc, vc = _project_xyz(color_intrinsics, *centre)
     # A depth pixel covers the colour pixels its corner-to-corner footprint touches (the SDK's rule,
     # which leaves no cracks between neighbours at different depths); footprints that merely touch
     # a pixel's edge (identical cameras) do not count, and one smaller than a colour pixel still
@@ -115,15 +130,17 @@ def align_depth_to_color(
     y1 = np.clip(np.maximum(np.floor(yb + 0.5 - eps), yc), -1, H - 1)
     keep = (x1 >= x0) & (y1 >= y0)
     x0, x1, y0, y1 = (a[keep].astype(np.int64) for a in (x0, x1, y0, y1))
-    zc = centre[keep, 2]
+    zc = centre[2][keep]
     nx = np.minimum(x1 - x0, _MAX_SPLAT_PX - 1)
     ny = np.minimum(y1 - y0, _MAX_SPLAT_PX - 1)
 
     zbuf = np.full(H * W, np.inf)
+    base = y0 * W + x0
     for dy in range(int(ny.max(initial=-1)) + 1):
+        rows = np.flatnonzero(ny >= dy) if dy else np.arange(ny.size)
         for dx in range(int(nx.max(initial=-1)) + 1):
-            sel = (dy <= ny) & (dx <= nx)
-            np.minimum.at(zbuf, (y0[sel] + dy) * W + x0[sel] + dx, zc[sel])
+            sel = rows[nx[rows] >= dx] if dx else rows
+            np.minimum.at(zbuf, base[sel] + (dy * W + dx), zc[sel])
     units = np.rint(zbuf / depth_scale_m)
     out = np.where(np.isfinite(units) & (units <= 65535), units, 0).astype(np.uint16)
     return out.reshape(H, W)
