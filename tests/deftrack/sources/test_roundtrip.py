@@ -168,3 +168,47 @@ def test_frames_are_streamed(tmp_path, pattern):
     assert count == n
     # A handful of frames in flight (pairing look-ahead, decoding), never the recording.
     assert peak < 20 * frame_bytes < size / 3
+
+
+def test_image_transport_compressed_topics(tmp_path, pattern, same_frames):
+    """realsense-ros recorded through image_transport: PNG colour and compressedDepth PNG depth."""
+    import cv2
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from deftrack.sources.ros_images import DISTORTION_TO_ROS
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    frames = [pattern(i) for i in range(3)]
+    path = tmp_path / "compressed"
+    with Writer(path, version=8) as writer:
+        conns = {}
+        for topic, msgtype in (("/camera/camera/color/image_raw/compressed", "sensor_msgs/msg/CompressedImage"),
+                               ("/camera/camera/color/camera_info", "sensor_msgs/msg/CameraInfo"),
+                               ("/camera/camera/aligned_depth_to_color/image_raw/compressedDepth",
+                                "sensor_msgs/msg/CompressedImage")):
+            conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
+        for f in frames:
+            ns = int(round(f.stamp_s * 1e9))
+            header = T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9), frame_id="c")
+            i = f.intrinsics
+            roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+            info = T["sensor_msgs/msg/CameraInfo"](
+                header=header, height=i.height, width=i.width, distortion_model=DISTORTION_TO_ROS[i.model],
+                d=np.zeros(5), k=i.K.ravel(), r=np.eye(3).ravel(), p=np.zeros(12), binning_x=0, binning_y=0, roi=roi)
+            png_rgb = cv2.imencode(".png", cv2.cvtColor(f.color_rgb, cv2.COLOR_RGB2BGR))[1]
+            png_depth = np.concatenate([np.zeros(12, np.uint8), cv2.imencode(".png", f.depth)[1]])
+            msgs = {
+                "/camera/camera/color/image_raw/compressed": T["sensor_msgs/msg/CompressedImage"](
+                    header=header, format="rgb8; png compressed bgr8", data=png_rgb),
+                "/camera/camera/color/camera_info": info,
+                "/camera/camera/aligned_depth_to_color/image_raw/compressedDepth":
+                    T["sensor_msgs/msg/CompressedImage"](header=header, format="16UC1; compressedDepth png",
+                                                         data=png_depth),
+            }
+            for topic, msg in msgs.items():
+                writer.write(conns[topic], ns, store.serialize_cdr(msg, msg.__msgtype__))
+    source = RosbagSource(path)
+    same_frames(read_all(source), frames)
