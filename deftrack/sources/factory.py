@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Literal
 
 from deftrack.errors import SourceError
 from deftrack.sources.base import RGBDSource
+from deftrack.sources.text import one_line
 
 if TYPE_CHECKING:  # deftrack.config imports deftrack.sources.config, which runs this package's __init__
     from deftrack.config import Config
@@ -27,9 +28,8 @@ def _bag_topics(path: Path) -> list[str]:
     try:
         with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
             return [c.topic for c in reader.connections]
-    except Exception as exc:  # noqa: BLE001 - any reader failure means "not readable as a bag"
-        text = " ".join(str(exc).split()) or type(exc).__name__
-        raise SourceError(f"{path}: cannot read as a ROS bag ({text})") from None
+    except Exception as exc:  # any reader failure (ReaderError, sqlite, yaml, ...) means "not a readable bag"
+        raise SourceError(f"{path}: cannot read as a ROS bag ({one_line(exc)})") from None
 
 
 def choose_reader(path: Path, reader: str = "auto") -> Literal["rosbags", "realsense"]:

@@ -7,12 +7,15 @@ items that can never be paired are counted, never dropped silently.
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 COLOR, DEPTH = 0, 1
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -83,3 +86,11 @@ class StreamPairer:
             while not self._queues[1 - s] and len(q) > self.max_pending:
                 q.popleft()
                 self.unpaired[s] += 1
+
+    def warn_if_lossy(self, name: str) -> None:
+        """Log (warning) how many items found no partner, if any."""
+        if self.unpaired_color or self.unpaired_depth:
+            log.warning(
+                "%s: %d colour and %d depth images had no partner within %.3f s and were skipped",
+                name, self.unpaired_color, self.unpaired_depth, self.tolerance_s,
+            )

@@ -3,9 +3,13 @@ at import time)."""
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from deftrack.frames import Intrinsics
+
+log = logging.getLogger(__name__)
 
 #: rs.distortion names -> ours.
 _MODEL_FROM_RS = {
@@ -66,3 +70,13 @@ def color_to_rgb(data: np.ndarray, fmt: str) -> np.ndarray:
 
         return cv2.cvtColor(np.ascontiguousarray(data), cv2.COLOR_YUV2RGB_YUYV)
     raise ValueError(f"colour format {fmt!r} is not supported, expected one of {', '.join(COLOR_FORMATS)}")
+
+
+def stop_quietly(pipeline: object | None, name: str) -> None:
+    """Stop a started rs.pipeline; a device that is already gone only gets a debug log."""
+    if pipeline is None:
+        return
+    try:
+        pipeline.stop()
+    except RuntimeError as exc:
+        log.debug("%s: stopping: %s", name, exc)

@@ -12,7 +12,6 @@ Python (a callback that needs the GIL while the main thread sits in a blocking S
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -28,17 +27,14 @@ from deftrack.sources.realsense_common import (
     color_to_rgb,
     extrinsics_to_matrix,
     intrinsics_from_rs,
+    stop_quietly,
 )
-
-log = logging.getLogger(__name__)
+from deftrack.sources.text import one_line
 
 #: try_wait_for_frames timeout; the file has ended when it runs out and the playback says "stopped".
 _POLL_MS = 50
 _STALL_MS = 10000
 
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 class RealSenseFileSource(RGBDSource):
@@ -77,13 +73,13 @@ class RealSenseFileSource(RGBDSource):
             cfg.enable_device_from_file(str(self.path), repeat_playback=False)
             profile = cfg.resolve(rs.pipeline_wrapper(pipeline))
         except RuntimeError as exc:
-            raise self._error(f"cannot play back as a RealSense recording ({_one_line(exc)})") from None
+            raise self._error(f"cannot play back as a RealSense recording ({one_line(exc)})") from None
         self._select_streams(profile)
         profile.get_device().as_playback().set_real_time(False)
         try:
             started = pipeline.start(cfg)
         except RuntimeError as exc:
-            raise self._error(f"cannot start playback ({_one_line(exc)})") from None
+            raise self._error(f"cannot start playback ({one_line(exc)})") from None
         started.get_device().as_playback().set_real_time(False)
         self._pipeline = pipeline
         self._started = False
@@ -162,7 +158,7 @@ class RealSenseFileSource(RGBDSource):
             try:
                 ok, frameset = self._pipeline.try_wait_for_frames(_POLL_MS)
             except RuntimeError as exc:
-                raise self._error(f"playback failed ({_one_line(exc)})") from None
+                raise self._error(f"playback failed ({one_line(exc)})") from None
             if not ok:
                 waited_ms += _POLL_MS
                 if playback.current_status() == rs.playback_status.stopped:
@@ -201,11 +197,7 @@ class RealSenseFileSource(RGBDSource):
             yield self._make_frame(c, d, index)
             index += 1
             self._counts["frames"] = index
-        if pairer.unpaired_color or pairer.unpaired_depth:
-            log.warning(
-                "%s: %d colour and %d depth frames had no partner within %.3f s and were skipped",
-                self.path, pairer.unpaired_color, pairer.unpaired_depth, self.config.pair_tolerance_s,
-            )
+        pairer.warn_if_lossy(self.name)
 
     def stats(self) -> dict:
         out = dict(self._counts)
@@ -216,11 +208,7 @@ class RealSenseFileSource(RGBDSource):
 
     def close(self) -> None:
         pipeline, self._pipeline = self._pipeline, None
-        if pipeline is not None:
-            try:
-                pipeline.stop()
-            except RuntimeError as exc:
-                log.debug("%s: stopping playback: %s", self.path, exc)
+        stop_quietly(pipeline, self.name)
         self._composer = self._framesets = self._align = None
         self._holder = []
         self._started = False

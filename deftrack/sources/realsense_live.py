@@ -7,7 +7,6 @@ resolution the tracker expects).
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Iterator
 
 import numpy as np
@@ -16,9 +15,8 @@ from deftrack.errors import SourceError
 from deftrack.frames import Intrinsics, RGBDFrame
 from deftrack.sources.base import RGBDSource
 from deftrack.sources.config import CameraConfig, FiltersConfig
-from deftrack.sources.realsense_common import intrinsics_from_rs
-
-log = logging.getLogger(__name__)
+from deftrack.sources.realsense_common import intrinsics_from_rs, stop_quietly
+from deftrack.sources.text import one_line
 
 #: CameraConfig.visual_preset -> rs.rs400_visual_preset member names.
 _PRESETS = {
@@ -29,9 +27,6 @@ _PRESETS = {
     "hand": "hand",
 }
 
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def attached_serials() -> list[str]:
@@ -120,7 +115,7 @@ class RealSenseLiveSource(RGBDSource):
             profile = pipeline.start(cfg)
         except RuntimeError as exc:
             raise SourceError(
-                f"camera {serial}: cannot start {cam.width}x{cam.height} @ {cam.fps} fps ({_one_line(exc)})"
+                f"camera {serial}: cannot start {cam.width}x{cam.height} @ {cam.fps} fps ({one_line(exc)})"
             ) from None
         self._pipeline = pipeline
         self.serial = serial
@@ -171,8 +166,4 @@ class RealSenseLiveSource(RGBDSource):
 
     def close(self) -> None:
         pipeline, self._pipeline = self._pipeline, None
-        if pipeline is not None:
-            try:
-                pipeline.stop()
-            except RuntimeError as exc:
-                log.debug("%s: stopping the camera: %s", self.name, exc)
+        stop_quietly(pipeline, self.name)

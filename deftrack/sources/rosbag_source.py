@@ -28,6 +28,7 @@ from deftrack.sources.ros_images import (
     intrinsics_from_camera_info,
 )
 from deftrack.sources.rosbag_topics import SDK_IMAGE, BagTopics, find_topics
+from deftrack.sources.text import one_line
 from deftrack.sources.tf_tree import TfTree, transform_msg_to_matrix
 from deftrack.transforms import invert
 
@@ -36,10 +37,6 @@ log = logging.getLogger(__name__)
 #: ROS convention for 16-bit depth images: millimetres.
 ROS_DEPTH_SCALE_M = 0.001
 
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def _stamp_s(msg: object, bag_time_ns: int) -> float:
@@ -93,7 +90,7 @@ class RosbagSource(RGBDSource):
             reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
             reader.open()
         except Exception as exc:  # rosbags raises many kinds (ReaderError, sqlite, yaml, struct...)
-            raise SourceError(f"{self.path}: cannot read as a ROS bag ({_one_line(exc)})") from None
+            raise SourceError(f"{self.path}: cannot read as a ROS bag ({one_line(exc)})") from None
         self._reader = reader
         try:
             self._inspect()
@@ -120,7 +117,7 @@ class RosbagSource(RGBDSource):
         try:
             return self._reader.deserialize(raw, conn.msgtype)
         except Exception as exc:
-            raise self._error(f"cannot decode a {conn.msgtype} message on {conn.topic} ({_one_line(exc)})") from None
+            raise self._error(f"cannot decode a {conn.msgtype} message on {conn.topic} ({one_line(exc)})") from None
 
     def _inspect(self) -> None:
         types = {c.topic: c.msgtype for c in self._reader.connections}
@@ -320,7 +317,7 @@ class RosbagSource(RGBDSource):
                 except StopIteration:
                     break
                 except Exception as exc:
-                    raise self._error(f"cannot read message ({_one_line(exc)})") from None
+                    raise self._error(f"cannot read message ({one_line(exc)})") from None
                 msg = self._deserialize(raw, conn)
                 if conn.topic in meta_topics:
                     stream = meta_topics[conn.topic]
@@ -347,11 +344,7 @@ class RosbagSource(RGBDSource):
         finally:
             self._counts["unpaired_color"] = pairer.unpaired_color
             self._counts["unpaired_depth"] = pairer.unpaired_depth
-        if pairer.unpaired_color or pairer.unpaired_depth:
-            log.warning(
-                "%s: %d colour and %d depth images had no partner within %.3f s and were skipped",
-                self.path, pairer.unpaired_color, pairer.unpaired_depth, self.config.pair_tolerance_s,
-            )
+        pairer.warn_if_lossy(self.name)
 
     def frame_count(self) -> int | None:
         self.open()
