@@ -181,9 +181,10 @@ class RealSenseFileSource(RGBDSource):
             yield from batch
 
     def frames(self) -> Iterator[RGBDFrame]:
-        self.open()
         if self._started:
-            raise self._error("a recording can be played once per open(); open a new source to replay it")
+            # A playback runs once; play the file again from the start.
+            self.close()
+        self.open()
         self._started = True
         pairer = self._pairer = StreamPairer(self.config.pair_tolerance_s)
         index = 0

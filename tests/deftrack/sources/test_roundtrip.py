@@ -212,3 +212,17 @@ def test_image_transport_compressed_topics(tmp_path, pattern, same_frames):
                 writer.write(conns[topic], ns, store.serialize_cdr(msg, msg.__msgtype__))
     source = RosbagSource(path)
     same_frames(read_all(source), frames)
+
+
+@pytest.mark.parametrize("kind", ["rosbags", "realsense"])
+def test_iterating_twice_replays_the_recording(tmp_path, make_frames, same_frames, kind):
+    if kind == "rosbags":
+        write_ros2_bag(tmp_path / "rec", make_frames(3))
+        source = RosbagSource(tmp_path / "rec")
+    else:
+        write_realsense_recording(tmp_path / "rec.db3", make_frames(3))
+        source = RealSenseFileSource(tmp_path / "rec.db3")
+    with source:
+        first, second = list(source), list(source)
+    same_frames(first, list(make_frames(3)), intrinsics_tol=1e-4)
+    same_frames(second, list(make_frames(3)), intrinsics_tol=1e-4)
