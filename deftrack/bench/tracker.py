@@ -9,7 +9,8 @@ For each resolution it renders a noisy synthetic frame (a slanted groove in a sp
 median milliseconds per frame of every tracker stage in ``surface`` and ``paper`` mode, of the paper's
 method written as plain per-row Python loops (``paper_line_reference`` on the AOI), and of one numpy
 copy of the colour and depth frame (the memory-bandwidth floor), with ratios to the tracker's total.
-OpenCV runs single-threaded (``cv2.setNumThreads(1)``).
+OpenCV runs single-threaded (``cv2.setNumThreads(1)``). Next to the wall-clock total it prints the
+thread's CPU time per frame, which other processes on a busy machine disturb less.
 """
 
 from __future__ import annotations
@@ -46,11 +47,16 @@ def _stage_medians(frame: RGBDFrame, mode: str, repeats: int) -> dict[str, float
     for _ in range(5):
         tracker.track(frame)
     per_stage: dict[str, list[float]] = {}
+    cpu_ms = []
     for _ in range(repeats):
+        c0 = time.thread_time()
         res = tracker.track(frame)
+        cpu_ms.append((time.thread_time() - c0) * 1e3)
         for k, v in res.timings_ms.items():
             per_stage.setdefault(k, []).append(v)
-    return {k: statistics.median(v) for k, v in per_stage.items()}
+    out = {k: statistics.median(v) for k, v in per_stage.items()}
+    out["cpu_total"] = statistics.median(cpu_ms)
+    return out
 
 
 def bench_resolution(width: int, height: int, repeats: int) -> dict:
@@ -72,8 +78,8 @@ def _table(results: list[dict]) -> str:
         s, p = r["surface"], r["paper"]
         lines.append(f"== {r['resolution']} (median ms per frame, 1 thread)")
         for mode, st in (("surface", s), ("paper", p)):
-            stages = "  ".join(f"{k} {v:.3f}" for k, v in st.items() if k != "total")
-            lines.append(f"  {mode:8s} total {st['total']:.3f}   [{stages}]")
+            stages = "  ".join(f"{k} {v:.3f}" for k, v in st.items() if k not in ("total", "cpu_total"))
+            lines.append(f"  {mode:8s} total {st['total']:.3f} (CPU time {st['cpu_total']:.3f})   [{stages}]")
         lines.append(f"  paper method, plain Python loop   {r['paper_loop_ms']:.3f}")
         lines.append(f"  numpy copy of the frame (floor)   {r['frame_copy_ms']:.3f}")
         lines.append(f"  ratios: loop / paper mode {r['paper_loop_ms'] / p['total']:.1f}x   "

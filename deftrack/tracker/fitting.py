@@ -40,6 +40,8 @@ _MIN_SAGITTA_PX = 2.0
 #: Adaptive RANSAC: hypotheses are drawn in chunks until one all-inlier sample is this likely.
 RANSAC_CONFIDENCE = 0.999
 RANSAC_CHUNK = 32
+#: Scan lines used for the maxima at most (a taller AOI is scanned at a stride).
+MAX_SCAN_LINES = 128
 
 
 @dataclass
@@ -48,7 +50,7 @@ class ScanMaxima:
 
     scan : "rows" (t = v, s = u) or "columns" (t = u, s = v).
     t, s : (K,) float; value_m: (K,) smoothed deformation at each maximum, metres.
-    n_lines: scan lines that had any valid AOI pixel.
+    n_lines: scan lines (of those scanned) that had any valid AOI pixel.
     """
 
     scan: str
@@ -56,6 +58,7 @@ class ScanMaxima:
     s: np.ndarray
     value_m: np.ndarray
     n_lines: int
+    stride: int = 1
 
     def uv(self) -> np.ndarray:
         """(K, 2) (u, v) pixel coordinates."""
@@ -134,9 +137,13 @@ def scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m
 
     A scan line contributes its deepest point among the positions that have surface-level pixels
     (shallower than ``floor_m``) on *both* sides within the object: a groove, and not the object's
-    side wall seen at the AOI's edge (which only falls away).
+    side wall seen at the AOI's edge (which only falls away). Of a tall AOI only every ``stride``-th
+    scan line is used, at most ``MAX_SCAN_LINES`` of them: plenty for the fit, and the output line is
+    sampled from the fitted curve on every scan line anyway.
     """
-    d = defo if scan == "rows" else defo.T
+    d_all = defo if scan == "rows" else defo.T
+    stride = -(-d_all.shape[0] // MAX_SCAN_LINES)
+    d = d_all[::stride]
     valid = d > -1.0
     n_lines = int(np.count_nonzero(valid.any(axis=1)))
     low = valid & (d < floor_m)
@@ -147,20 +154,20 @@ def scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m
     interior = (pos > first_low[:, None]) & (pos < last_low[:, None])
     dd = np.where(interior, d, np.float32(-1.0))
     idx = dd.argmax(axis=1)
-    lines = np.arange(d.shape[0])
-    peak = dd[lines, idx]
+    rows = np.arange(d.shape[0])
+    peak = dd[rows, idx]
     keep = peak >= floor_m
-    lines, idx, peak = lines[keep], idx[keep], peak[keep]
+    rows, idx, peak = rows[keep], idx[keep], peak[keep]
     k = half_window_px
     offs = np.arange(-k, k + 1)
     win = np.clip(idx[:, None] + offs[None, :], 0, d.shape[1] - 1)
-    vals = d[lines[:, None], win]
+    vals = d[rows[:, None], win]
     wts = np.maximum(vals - 0.5 * peak[:, None], 0.0)
     sub = (wts * win).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12)
     x0, y0 = origin_px
     t0, s0 = (y0, x0) if scan == "rows" else (x0, y0)
-    return ScanMaxima(scan, lines.astype(np.float64) + t0, sub.astype(np.float64) + s0,
-                      peak.astype(np.float64), n_lines)
+    return ScanMaxima(scan, (rows * stride).astype(np.float64) + t0, sub.astype(np.float64) + s0,
+                      peak.astype(np.float64), n_lines, stride)
 
 
 def best_scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m: float,
@@ -170,10 +177,11 @@ def best_scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, fl
     if scan in ("rows", "columns"):
         return scan_maxima(defo, origin_px, scan, floor_m, half_window_px)
     by_rows = scan_maxima(defo, origin_px, "rows", floor_m, half_window_px)
-    if by_rows.t.size >= defo.shape[1]:
-        return by_rows  # more maxima than there are columns: columns cannot do better
+    # Compare the image extent the maxima cover (count x stride), not the counts.
+    if by_rows.t.size * by_rows.stride >= defo.shape[1]:
+        return by_rows  # the groove crosses more rows than there are columns: columns cannot do better
     by_cols = scan_maxima(defo, origin_px, "columns", floor_m, half_window_px)
-    return by_cols if by_cols.t.size > by_rows.t.size else by_rows
+    return by_cols if by_cols.t.size * by_cols.stride > by_rows.t.size * by_rows.stride else by_rows
 
 
 class Poly:

@@ -4,7 +4,7 @@
 smoothing and the appear/disappear hysteresis). All per-pixel work happens inside the object's box.
 
 Confidence, in [0, 1]:
-- ``surface``: (share of the scan lines the line spans whose maximum supports it) x
+- ``surface``: (share of the scanned lines within the line's span whose maximum supports it) x
   min(1, median deformation along the line / (2 * min_deformation_m)).
 - ``paper``: share of the AOI rows whose maximum lies within ``bandwidth_px`` of the chosen column.
 
@@ -165,7 +165,8 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
                           f"{tcfg.min_deformation_m * 1e3:.1f} mm")
             res.timings_ms = clock.total()
             return res
-        confidence = (int(fitted.inliers.sum()) / max(1, fitted.t.size)) * min(
+        scanned = int((fitted.t[-1] - fitted.t[0]) // maxima.stride) + 1
+        confidence = min(1.0, int(fitted.inliers.sum()) / scanned) * min(
             1.0, median_def / (2.0 * tcfg.min_deformation_m))
     clock.lap("fit")
 
