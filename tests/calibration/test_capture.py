@@ -79,3 +79,33 @@ def test_capture_through_the_ur_emulator(tmp_path) -> None:
     report = solve_dataset(load_dataset(tmp_path / "set"), SolveOptions(leave_one_out=False))
     dt_m, dr_deg = transform_error(report.X, _truth(tmp_path / "set", "eye_to_hand"))
     assert dt_m < 1e-3 and dr_deg < 0.1
+
+
+def test_manual_mode_takes_a_sample_per_operator_step(tmp_path) -> None:
+    """Manual mode: the operator moves the arm, then confirms; here the 'operator' jogs the sim robot."""
+    from calibration.capture import capture
+    from calibration.sim_camera import RobotSimCamera, SimCamera
+    from calibration.synthetic import cell_around_robot, default_board, default_intrinsics
+    from robot.base import PathSegment
+    from robot.config import RobotConfig
+    from robot.sim import SimRobot
+
+    board = default_board()
+    with SimRobot(RobotConfig(tcp_offset=(0.0,) * 6)) as robot:
+        cell = cell_around_robot("eye_in_hand", robot.get_tcp_pose(), board)
+        camera = RobotSimCamera(SimCamera(cell, board, default_intrinsics(), noise_sigma=2.0), robot.get_tcp_pose)
+        targets = auto_poses(robot.get_tcp_pose(), 6, 15.0, 0.05, pivot_m=0.4)
+
+        def operator(i: int) -> bool:
+            if i == len(targets):
+                return False
+            robot.move_path([PathSegment([targets[i]], 0.1, 0.5)])
+            return True
+
+        result = capture(robot, camera, board, tmp_path / "set", CaptureOptions(setup="eye_in_hand", poses="manual",
+                                                                               settle_s=0.0, frames=1),
+                         wait_for_operator=operator)
+    assert result.stored == 6
+    ds = load_dataset(tmp_path / "set")
+    # Each sample holds the pose the controller reported there (the sim stops within its 2 mm tolerance).
+    assert [np.allclose(s.T_base_tcp, T, atol=2e-3) for s, T in zip(ds.samples, targets, strict=True)] == [True] * 6

@@ -20,7 +20,8 @@ pytestmark = pytest.mark.timeout(120)
 @pytest.mark.parametrize("setup", ["eye_to_hand", "eye_in_hand"])
 def test_refined_within_half_mm_and_005_deg(synthetic_sets: dict, setup: str) -> None:
     folder, cell = synthetic_sets[setup]
-    report = solve_dataset(load_dataset(folder))
+    # Leave-one-out (the selection rule) on one set-up; the other keeps the suite fast.
+    report = solve_dataset(load_dataset(folder), SolveOptions(leave_one_out=setup == "eye_to_hand"))
     assert report.setup == setup
     assert len(report.samples_used) == 20 and not report.samples_rejected
     assert report.method == "refined"
@@ -31,7 +32,8 @@ def test_refined_within_half_mm_and_005_deg(synthetic_sets: dict, setup: str) ->
         m = report.methods[name]
         assert not m.error
         assert transform_error(m.X, cell.X)[0] < 5e-3
-        assert np.isfinite(m.loo_rms_px) and m.loo_rms_px >= report.best.loo_rms_px
+        if setup == "eye_to_hand":
+            assert np.isfinite(m.loo_rms_px) and m.loo_rms_px >= report.best.loo_rms_px
     # The board's constant pose is recovered as well.
     Y_true = cell.T_flange_board if setup == "eye_to_hand" else cell.T_base_board
     assert transform_error(report.Y, Y_true)[0] < 1e-3
