@@ -271,6 +271,8 @@ class GroundTruth:
 
 @dataclass
 class Rendered:
+    """One rendered frame, its exact geometry and the spec it came from."""
+
     frame: RGBDFrame
     truth: GroundTruth
     spec: SceneSpec = field(repr=False)

@@ -3,7 +3,7 @@
 Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated copy
 (about 160 px wide), clean it with morphology, take the connected components above ``min_area_px``,
 pick the target, then redo the threshold at full resolution inside the target's box only. White parts
-within two coarse pixels of each other count as one object (a shaded groove must not cut it apart).
+within about four coarse pixels of each other count as one object (a shaded groove must not cut it apart).
 The AOI mask is the convex hull of the target's white pixels, eroded by ``edge_erode_px`` to drop
 flying pixels at the outline, and restricted to pixels with valid depth.
 """
