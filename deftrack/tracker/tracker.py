@@ -30,6 +30,9 @@ from deftrack.tracker.result import TrackResult
 from deftrack.tracker.surface import FIT_POINTS, Plane, deformation_map, fit_plane
 from deftrack.tracker.temporal import EventHysteresis, LineSmoother
 
+#: ``surface`` mode gives up when fewer of the AOI's pixels than this lie on the fitted plane.
+MIN_SURFACE_INLIER_FRACTION = 0.3
+
 
 class _Clock:
     def __init__(self) -> None:
@@ -135,8 +138,10 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
             return res
     else:
         plane, z, xn, yn = _fit_surface(det, frame, tcfg, rng)
-        if plane is None:
-            res.reason = "could not fit the object's surface (too few valid depth pixels)"
+        if plane is None or plane.inlier_fraction < MIN_SURFACE_INLIER_FRACTION:
+            res.reason = ("could not fit the object's surface (too few valid depth pixels)" if plane is None else
+                          f"the object's top is not a surface: only {plane.inlier_fraction:.0%} of its pixels "
+                          f"lie within surface_inlier_m {tcfg.surface_inlier_m * 1e3:.1f} mm of the best plane")
             res.timings_ms = clock.total()
             return res
         defo = deformation_map(z, det.aoi_mask, xn, yn, plane)

@@ -233,3 +233,13 @@ def test_groove_of_limited_length_is_followed_to_its_ends(angle_deg: float) -> N
     ends = r.truth.bottom_px[[0, -1]]
     gaps = np.linalg.norm(res.line_px[[0, -1]][:, None, :] - ends[None, :, :], axis=-1).min(axis=1)
     assert np.all(gaps < 6.0)
+
+
+def test_a_white_object_without_a_flat_top_is_not_a_surface() -> None:
+    r = render(SceneSpec(seed=4))
+    frame = r.frame
+    rng = np.random.default_rng(0)
+    x, y, w, h = r.truth.sponge_bbox_px
+    frame.depth[y:y + h, x:x + w] = rng.integers(400, 700, size=(h, w)).astype(np.uint16)
+    res = track_frame(frame, DET, SURFACE)
+    assert not res.found and "not a surface" in res.reason
