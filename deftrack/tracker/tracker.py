@@ -9,8 +9,9 @@ Confidence, in [0, 1]:
 - ``paper``: share of the AOI rows whose maximum lies within ``bandwidth_px`` of the chosen column.
 
 Found: ``paper`` reports the aligned column whenever the AOI has depth (the paper's behaviour, also on
-an undeformed object). ``surface`` needs a line supported by at least ``min_line_points`` maxima whose
-median deformation reaches ``min_deformation_m``.
+an undeformed object). ``surface`` needs a top surface (at least 30 % of the AOI's pixels within
+``surface_inlier_m`` of the fitted plane) and a line supported by at least ``min_line_points`` maxima
+whose median deformation reaches ``min_deformation_m``.
 """
 
 from __future__ import annotations
