@@ -32,7 +32,9 @@ class BoardRenderer:
         self.blur_sigma_px = blur_sigma_px
         self.noise_sigma = noise_sigma
         self.background = background
-        self._texture = board.render(pixels_per_square).astype(np.float32)
+        # A printed board has a white margin (the chessboard detector needs one): half a square here.
+        self._margin_px = pixels_per_square // 2
+        self._texture = np.pad(board.render(pixels_per_square), self._margin_px, constant_values=255).astype(np.float32)
         self._m_per_texel = board.square_length_m / pixels_per_square
         w, h = intrinsics.width * _SUPERSAMPLE, intrinsics.height * _SUPERSAMPLE
         # Sub-pixel centres in output pixel coordinates (pixel centres at integers).
@@ -57,8 +59,8 @@ class BoardRenderer:
         x = np.where(hit, o[0] + s * d[..., 0], -1.0)
         y = np.where(hit, o[1] + s * d[..., 1], -1.0)
         # Texel (i, j) covers [i, i+1) * m_per_texel, so its centre sits at (i + 0.5) texels.
-        map_x = (x / self._m_per_texel - 0.5).astype(np.float32)
-        map_y = (y / self._m_per_texel - 0.5).astype(np.float32)
+        map_x = (x / self._m_per_texel - 0.5 + self._margin_px).astype(np.float32)
+        map_y = (y / self._m_per_texel - 0.5 + self._margin_px).astype(np.float32)
         img = cv2.remap(self._texture, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                         borderValue=float(self.background))
         img = cv2.resize(img, (self.intrinsics.width, self.intrinsics.height), interpolation=cv2.INTER_AREA)

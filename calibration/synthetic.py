@@ -96,6 +96,8 @@ class SyntheticSpec:
     robot_noise_deg: float = 0.01
     #: TCP offset active while the poses were reported (UR pose vector).
     tcp_offset: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.1, 0.0, 0.0, 0.0)
+    #: Camera-to-board-centre distance range of the views (m).
+    view_distance_m: tuple[float, float] = (0.35, 0.55)
 
 
 def make_synthetic_dataset(folder: str | Path, spec: SyntheticSpec, board: BoardSpec | None = None,
@@ -111,7 +113,7 @@ def make_synthetic_dataset(folder: str | Path, spec: SyntheticSpec, board: Board
                        noise_sigma=spec.noise_sigma)
     T_flange_tcp = pose_vector_to_matrix(spec.tcp_offset)
     writer = DatasetWriter(folder, spec.setup, board, intrinsics, T_flange_tcp)
-    for T_camera_board in random_views(board, spec.samples, rng):
+    for T_camera_board in random_views(board, spec.samples, rng, distance_m=spec.view_distance_m):
         T_base_flange = cell.T_base_flange_for_view(T_camera_board)
         image = camera.grab(T_base_flange)
         reported = perturb(T_base_flange @ T_flange_tcp, rng, spec.robot_noise_m, spec.robot_noise_deg)

@@ -34,6 +34,15 @@ def test_two_commands_calibrate_the_simulated_cell(tmp_path, capsys, setup: str)
     key = "T_base_camera" if setup == "eye_to_hand" else "T_flange_camera"
     dt_m, dr_deg = transform_error(np.array(doc[key]), _truth(data, setup))
     assert dt_m < 0.5e-3 and dr_deg < 0.05
+    # What deftrack-guide does with the file: the camera pose in base (at a flange pose, eye-in-hand).
+    from calibration.calib_file import load_calibration
+    from calibration.sim_camera import SimCell
+
+    truth = yaml.safe_load((data / "sim_truth.yaml").read_text())
+    cell = SimCell(**{k: (np.array(v) if k != "setup" else v) for k, v in truth.items()})
+    T_base_flange = make_transform(np.diag([1.0, -1.0, -1.0]), [0.4, 0.1, 0.4])
+    T_true = cell.T_base_camera if setup == "eye_to_hand" else T_base_flange @ cell.T_flange_camera
+    assert transform_error(load_calibration(calib).T_base_camera(T_base_flange), T_true)[0] < 0.5e-3
 
 
 def test_auto_poses_follow_the_easy_handeye_set() -> None:

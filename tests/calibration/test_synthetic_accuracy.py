@@ -86,3 +86,18 @@ def test_renderer_is_unbiased_with_and_without_distortion(coeffs) -> None:
         assert d is not None, why
         dt_m, dr_deg = transform_error(det.pose(d).T_camera_board, T)
         assert dt_m < 0.3e-3 and dr_deg < 0.1
+
+
+def test_chessboard_target(tmp_path) -> None:
+    """A plain chessboard (sub-pixel corners, no markers) calibrates as well; views that cut the board
+    off are rejected, not mis-numbered."""
+    from calibration.board import BoardSpec
+
+    board = BoardSpec("chessboard", 0.03, cols=9, rows=6)
+    spec = SyntheticSpec(setup="eye_in_hand", samples=12, seed=4, noise_sigma=4.0, view_distance_m=(0.45, 0.6))
+    cell = make_synthetic_dataset(tmp_path, spec, board=board)
+    report = solve_dataset(load_dataset(tmp_path), SolveOptions(leave_one_out=False))
+    assert len(report.samples_used) >= 8
+    assert all("no chessboard found" in r for _, r in report.samples_rejected)
+    dt_m, dr_deg = transform_error(report.X, cell.X)
+    assert dt_m < 0.5e-3 and dr_deg < 0.05
