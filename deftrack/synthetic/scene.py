@@ -4,8 +4,8 @@ The cell: the table top is z = 0 of the robot base frame (z up). A white box-sha
 a groove (the deformation) of known depth and width runs across its top along a straight line or a
 parabolic curve. A D415-like camera at ``T_base_camera`` (optical frame: x right, y down, z forward)
 looks down at it. Depth is ray-cast per pixel (exact z), then optionally gets D415-like noise
-(sigma_z = z^2 * subpixel / (fx * baseline), subpixel 0.08, baseline 55 mm), dropout at depth edges and
-hole patches. Colour comes from a Lambert shading of white sponge and grey textured table.
+(sigma_z = z^2 * subpixel / (fx * baseline), subpixel 0.08, baseline 55 mm), dropout and flying pixels
+at depth edges, and hole patches. Colour comes from a Lambert shading of white sponge and grey textured table.
 
 Rendering is deterministic: the same spec, seed and frame index give the same bytes.
 
@@ -101,7 +101,7 @@ class SceneSpec:
     groove_length_m   : None = the groove runs right across the top; otherwise it is this long (centred
                         on the sponge, measured along its direction) and fades out over half its width
                         at each end.
-    noise             : D415-like depth noise and edge dropout; also colour noise.
+    noise             : D415-like depth noise, dropout and flying pixels at depth edges; colour noise.
     hole_fraction     : fraction of the sponge's bounding box, and of the whole image, set to 0 depth
                         in elliptical patches.
     distractors       : other boxes on the table.
@@ -375,11 +375,17 @@ def render(spec: SceneSpec, index: int = 0, stamp_s: float | None = None) -> Ren
     if spec.noise:
         sigma = z * z * D415_SUBPIXEL / (intr.fx * D415_BASELINE_M)
         z = z + rng.standard_normal(z.shape) * sigma
-        # Stereo matching fails at occlusion edges: drop half of the pixels next to a depth jump.
-        jump = np.zeros(z.shape, dtype=bool)
-        jump[:, 1:] = np.abs(np.diff(z, axis=1)) > 0.01
-        jump[:, :-1] |= jump[:, 1:]
-        z[jump & (rng.random(z.shape) < 0.5)] = 0.0
+        # Stereo matching fails at occlusion edges: of the pixels next to a depth jump, half get no depth
+        # and a quarter become "flying pixels" somewhere between the two surfaces.
+        z_left = np.concatenate([z[:, :1], z[:, :-1]], axis=1)
+        z_right = np.concatenate([z[:, 1:], z[:, -1:]], axis=1)
+        z_other = np.where(np.abs(z_left - z) > np.abs(z_right - z), z_left, z_right)
+        jump = np.abs(z_other - z) > 0.01
+        u = rng.random(z.shape)
+        flying = jump & (u >= 0.5) & (u < 0.75)
+        mix = rng.uniform(0.2, 0.8, z.shape)
+        z = np.where(flying, z + mix * (z_other - z), z)
+        z[jump & (u < 0.5)] = 0.0
     depth = np.clip(np.rint(z / spec.depth_scale_m), 0, 65535).astype(np.uint16)
 
     truth = _ground_truth(spec, box, intr, T_base_camera)

@@ -105,18 +105,19 @@ def test_noise_follows_the_d415_model() -> None:
     spec = SceneSpec(groove="none", depth_scale_m=0.0001)
     clean = render(replace(spec, noise=False)).frame.depth_m.astype(np.float64)
     noisy = render(spec).frame.depth_m.astype(np.float64)
-    ok = (clean > 0) & (noisy > 0)
+    edges = cv2.dilate((np.abs(np.diff(clean, axis=1, prepend=clean[:, :1])) > 0.01).astype(np.uint8),
+                       np.ones((3, 3), np.uint8)).astype(bool)
+    ok = (clean > 0) & (noisy > 0) & ~edges
     diff = (noisy - clean)[ok]
     fx = render(spec).frame.intrinsics.fx
     sigma = float(np.mean(clean[ok] ** 2)) * D415_SUBPIXEL / (fx * D415_BASELINE_M)
     assert abs(np.std(diff) - sigma) < 0.1 * sigma
     assert abs(np.mean(diff)) < 0.05 * sigma
-    # Dropout happens at depth edges only (the sponge outline), not on flat surfaces.
+    # Dropout and flying pixels happen at depth edges only (the sponge outline), not on flat surfaces.
     dropped = (clean > 0) & (noisy == 0)
-    assert dropped.sum() > 50
-    edges = cv2.dilate((np.abs(np.diff(clean, axis=1, prepend=clean[:, :1])) > 0.01).astype(np.uint8),
-                       np.ones((3, 3), np.uint8)).astype(bool)
-    assert np.all(edges[dropped])
+    flying = (noisy > 0) & (np.abs(noisy - clean) > 10 * sigma)
+    assert dropped.sum() > 50 and flying.sum() > 20
+    assert np.all(edges[dropped]) and np.all(edges[flying])
 
 
 def test_holes_distractors_and_colours() -> None:
