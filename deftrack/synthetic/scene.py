@@ -156,6 +156,18 @@ class SceneSpec:
         if self.T_base_camera is not None:
             self.T_base_camera = check_transform(self.T_base_camera, "SceneSpec.T_base_camera")
 
+    def to_dict(self) -> dict:
+        """JSON-ready description (intrinsics and camera pose resolved), e.g. for a recording's metadata."""
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("intrinsics", "T_base_camera")}
+        d["distractors"] = [
+            {"center_xy_m": list(x.center_xy_m), "size_m": list(x.size_m), "yaw_deg": x.yaw_deg,
+             "color_rgb": list(x.color_rgb)} for x in self.distractors]
+        d["sponge_size_m"] = list(self.sponge_size_m)
+        d["sponge_center_xy_m"] = list(self.sponge_center_xy_m)
+        d["intrinsics"] = self.resolved_intrinsics().to_dict()
+        d["T_base_camera"] = np.round(self.resolved_T_base_camera(), 9).tolist()
+        return d
+
     def resolved_intrinsics(self) -> Intrinsics:
         return self.intrinsics if self.intrinsics is not None else d415_intrinsics(self.width, self.height)
 

@@ -183,3 +183,11 @@ def test_groove_of_limited_length() -> None:
         t.centerline_base_m[-1] - t.centerline_base_m[-2])
     uv = np.rint(project_points(t.intrinsics, apply(invert(t.T_base_camera), end[None]))).astype(int)
     assert abs(_base_points(r, uv)[0, 2] - 0.04) < 3e-4
+
+
+def test_spec_to_dict_is_json_ready() -> None:
+    spec = SceneSpec(width=848, height=480, groove="curve", distractors=(Distractor((0.4, 0.1)),), seed=3)
+    d = json.loads(json.dumps(spec.to_dict()))
+    assert d["groove"] == "curve" and d["seed"] == 3 and d["intrinsics"]["width"] == 848
+    assert d["distractors"][0]["center_xy_m"] == [0.4, 0.1]
+    np.testing.assert_allclose(d["T_base_camera"], spec.resolved_T_base_camera(), atol=1e-8)
