@@ -12,8 +12,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
+from calibration.yamlio import read_yaml
 from deftrack.errors import CalibrationError
 
 BOARD_TYPES = ("charuco", "chessboard")
@@ -141,11 +141,4 @@ def board_from_dict(data: object, where: str = "board") -> BoardSpec:
 
 
 def load_board(path: str | Path) -> BoardSpec:
-    p = Path(path)
-    if not p.is_file():
-        raise CalibrationError(f"{p}: board file not found")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError:
-        raise CalibrationError(f"{p}: not valid YAML") from None
-    return board_from_dict(data, str(p))
+    return board_from_dict(read_yaml(path, "board file"), str(path))

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from calibration.yamlio import read_yaml
 from deftrack.errors import CalibrationError
 from deftrack.frames import Intrinsics
 
@@ -88,14 +89,7 @@ def camera_info_dict(intr: Intrinsics, camera_name: str = "camera") -> dict:
 
 
 def load_camera_info(path: str | Path) -> Intrinsics:
-    p = Path(path)
-    if not p.is_file():
-        raise CalibrationError(f"{p}: camera file not found")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError:
-        raise CalibrationError(f"{p}: not valid YAML") from None
-    return intrinsics_from_camera_info(data, str(p))
+    return intrinsics_from_camera_info(read_yaml(path, "camera file"), str(path))
 
 
 def save_camera_info(path: str | Path, intr: Intrinsics) -> None:

@@ -10,6 +10,7 @@ A view in which the board is not found is dropped together with its pose.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import time
@@ -21,12 +22,13 @@ from typing import Protocol
 import numpy as np
 import yaml
 
-from calibration.board import BoardSpec
+from calibration.board import BoardSpec, load_board
 from calibration.dataset import DatasetWriter
 from calibration.detect import BoardDetector
+from calibration.yamlio import read_yaml
 from deftrack.errors import CalibrationError
 from deftrack.frames import Intrinsics
-from deftrack.transforms import invert, make_transform, pose_vector_to_matrix, rotvec_to_matrix
+from deftrack.transforms import invert, make_transform, matrix_to_rotvec, pose_vector_to_matrix, rotvec_to_matrix
 from robot.base import PathSegment, Robot
 
 log = logging.getLogger(__name__)
@@ -117,8 +119,6 @@ def check_reachable(kin: object, q_from: np.ndarray, T_from: np.ndarray, T_to: n
     else (None, why)."""
     q = np.asarray(q_from, dtype=float)
     R0, R1 = T_from[:3, :3], T_to[:3, :3]
-    from deftrack.transforms import matrix_to_rotvec
-
     dr = matrix_to_rotvec(R0.T @ R1)
     for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
         T = make_transform(R0 @ rotvec_to_matrix(s * dr), (1 - s) * T_from[:3, 3] + s * T_to[:3, 3])
@@ -137,12 +137,7 @@ def check_reachable(kin: object, q_from: np.ndarray, T_from: np.ndarray, T_to: n
 
 def _load_pose_file(path: str) -> list[np.ndarray]:
     p = Path(path)
-    if not p.is_file():
-        raise CalibrationError(f"{p}: poses file not found")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError:
-        raise CalibrationError(f"{p}: not valid YAML") from None
+    data = read_yaml(p, "poses file")
     if isinstance(data, dict):
         data = data.get("poses")
     if not isinstance(data, list) or not data:
@@ -238,9 +233,6 @@ def capture_from_cli(robot_backend: str, host: str | None, camera_kind: str, out
     With the ``sim`` camera the cell is laid out around the robot's start pose (see
     :func:`calibration.synthetic.cell_around_robot`) and its truth is written to ``sim_truth.yaml``.
     """
-    import contextlib
-
-    from calibration.board import load_board
     from calibration.sim_camera import RobotSimCamera, SimCamera
     from calibration.synthetic import cell_around_robot, default_board, default_intrinsics
     from robot.config import RobotConfig

@@ -12,7 +12,7 @@ from scipy.optimize import least_squares
 
 from calibration.model import constant_per_sample, mean_transform
 from deftrack.errors import CalibrationError
-from deftrack.transforms import invert, make_transform, matrix_to_rotvec, rotvec_to_matrix
+from deftrack.transforms import invert, make_transform, rotvec_to_matrix
 
 HAND_EYE_METHODS = {
     "tsai": cv2.CALIB_HAND_EYE_TSAI,
@@ -175,8 +175,3 @@ def _refine_once(obs: list[Observation], X0: np.ndarray, Y0: np.ndarray, project
     X, Y = _checked(_compose(X0, sol.x[:6]), _compose(Y0, sol.x[6:]), REFINED)
     r = residuals(sol.x)
     return X, Y, float(np.sqrt(np.mean(r * r)))
-
-
-def rotvec_deg(T: np.ndarray) -> np.ndarray:
-    """(3,) rotation vector of a transform in degrees (for reports)."""
-    return np.degrees(matrix_to_rotvec(T[:3, :3]))

@@ -12,7 +12,7 @@ from calibration.board import BoardSpec
 from calibration.dataset import DatasetWriter
 from calibration.sim_camera import SimCamera, SimCell
 from deftrack.frames import Intrinsics, d415_intrinsics
-from deftrack.transforms import invert, make_transform, rotvec_to_matrix
+from deftrack.transforms import invert, make_transform, pose_vector_to_matrix, rotvec_to_matrix
 
 
 def default_board() -> BoardSpec:
@@ -103,8 +103,6 @@ class SyntheticSpec:
 def make_synthetic_dataset(folder: str | Path, spec: SyntheticSpec, board: BoardSpec | None = None,
                            intrinsics: Intrinsics | None = None, cell: SimCell | None = None) -> SimCell:
     """Render ``spec.samples`` views into a dataset folder; returns the cell (the truth)."""
-    from deftrack.transforms import pose_vector_to_matrix
-
     board = board or default_board()
     intrinsics = intrinsics or default_intrinsics()
     cell = cell or default_cell(spec.setup, board)
