@@ -32,21 +32,14 @@ def _undistort_normalized(intrinsics: Intrinsics, x: np.ndarray, y: np.ndarray) 
     if model == "none" or model == "modified_brown_conrady" or not intrinsics.has_distortion:
         return x, y
     xo, yo = x, y
-    if model in ("brown_conrady", "plumb_bob"):
+    if model in ("brown_conrady", "plumb_bob", "inverse_brown_conrady"):
+        # librealsense's fixed 10 steps; the inverse model evaluates the tangential terms at the
+        # radially scaled point.
+        inverse = model == "inverse_brown_conrady"
         for _ in range(10):
             r2 = x * x + y * y
             icdist = 1.0 / (1.0 + ((k3 * r2 + k2) * r2 + k1) * r2)
-            dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-            dy = 2.0 * p2 * x * y + p1 * (r2 + 2.0 * y * y)
-            x = (xo - dx) * icdist
-            y = (yo - dy) * icdist
-        return x, y
-    if model == "inverse_brown_conrady":
-        for _ in range(10):
-            r2 = x * x + y * y
-            icdist = 1.0 / (1.0 + ((k3 * r2 + k2) * r2 + k1) * r2)
-            xq = x / icdist
-            yq = y / icdist
+            xq, yq = (x / icdist, y / icdist) if inverse else (x, y)
             dx = 2.0 * p1 * xq * yq + p2 * (r2 + 2.0 * xq * xq)
             dy = 2.0 * p2 * xq * yq + p1 * (r2 + 2.0 * yq * yq)
             x = (xo - dx) * icdist

@@ -7,6 +7,7 @@ import pytest
 
 from deftrack.deproject import deproject_pixels, pixel_rays, project_points
 from deftrack.frames import Intrinsics, d415_intrinsics
+from deftrack.sources.realsense_common import intrinsics_to_rs
 
 COEFFS = {
     "none": (0.0, 0.0, 0.0, 0.0, 0.0),
@@ -18,22 +19,12 @@ COEFFS = {
 }
 
 
-def _rs_intrinsics(rs, intr: Intrinsics):
-    i = rs.intrinsics()
-    i.width, i.height = intr.width, intr.height
-    i.fx, i.fy, i.ppx, i.ppy = intr.fx, intr.fy, intr.ppx, intr.ppy
-    name = "brown_conrady" if intr.model == "plumb_bob" else intr.model
-    i.model = getattr(rs.distortion, name)
-    i.coeffs = list(intr.coeffs)
-    return i
-
-
 @pytest.mark.parametrize("model", [*COEFFS, "plumb_bob"])
 def test_deproject_and_project_match_librealsense(model: str) -> None:
     rs = pytest.importorskip("pyrealsense2")
     coeffs = COEFFS["brown_conrady" if model == "plumb_bob" else model]
     intr = Intrinsics(1280, 720, 912.3, 910.8, 641.2, 358.7, model, coeffs)
-    rs_intr = _rs_intrinsics(rs, intr)
+    rs_intr = intrinsics_to_rs(intr)
     rng = np.random.default_rng(7)
     uv = np.column_stack([rng.uniform(0, 1279, 200), rng.uniform(0, 719, 200)])
     depth_m = rng.uniform(0.2, 2.0, 200)
