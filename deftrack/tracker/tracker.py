@@ -108,6 +108,49 @@ def _pixels_in_box(uv: np.ndarray, det: Detection) -> tuple[np.ndarray, np.ndarr
     return ui, vi
 
 
+def _done(res: TrackResult, clock: _Clock, reason: str = "") -> TrackResult:
+    res.reason = reason
+    res.timings_ms = clock.total()
+    return res
+
+
+def _surface_line(det: Detection, frame: RGBDFrame, tcfg: TrackerConfig, rng: np.random.Generator,
+                  res: TrackResult, clock: _Clock) -> tuple[LineModel, Plane, np.ndarray, float, float] | str:
+    """``surface`` mode up to the fitted line: (model, plane, deformation map, median deformation along
+    the line, confidence), or the reason there is none. Fills ``res.maxima_px`` / ``max_deformation_m``."""
+    plane, z, xn, yn = _fit_surface(det, frame, tcfg, rng)
+    if plane is None:
+        return "could not fit the object's surface (too few valid depth pixels)"
+    if plane.inlier_fraction < MIN_SURFACE_INLIER_FRACTION:
+        return (f"the object's top is not a surface: only {plane.inlier_fraction:.0%} of its pixels "
+                f"lie within surface_inlier_m {tcfg.surface_inlier_m * 1e3:.1f} mm of the best plane")
+    defo = deformation_map(z, det.aoi_mask, xn, yn, plane)
+    clock.lap("surface")
+    floor = 0.5 * tcfg.min_deformation_m
+    half = 3 if frame.intrinsics.width < 1000 else 4
+    maxima = best_scan_maxima(defo, det.origin_px, tcfg.scan, floor, half)
+    res.maxima_px = maxima.uv()
+    clock.lap("maxima")
+    fitted = fit_line(maxima, tcfg, rng)
+    if isinstance(fitted, str):
+        res.max_deformation_m = max(float(np.median(maxima.value_m)) if maxima.value_m.size else 0.0, 0.0)
+        if maxima.t.size < tcfg.min_line_points:
+            return (f"no deformation reaches min_deformation_m {tcfg.min_deformation_m * 1e3:.1f} mm "
+                    f"({maxima.t.size} scan lines reach half of it)")
+        return fitted
+    support = maxima.value_m[fitted.inliers]
+    median_def = float(np.median(support))
+    res.max_deformation_m = float(support.max())
+    if median_def < tcfg.min_deformation_m:
+        return (f"deepest deformation {median_def * 1e3:.1f} mm is below min_deformation_m "
+                f"{tcfg.min_deformation_m * 1e3:.1f} mm")
+    model = extend_along(fitted, defo, det.origin_px, floor, float(support.max()), half)
+    scanned = int((fitted.t[-1] - fitted.t[0]) // maxima.stride) + 1
+    confidence = min(1.0, int(fitted.inliers.sum()) / scanned) * min(
+        1.0, median_def / (2.0 * tcfg.min_deformation_m))
+    return model, plane, defo, median_def, confidence
+
+
 def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
          smoother: LineSmoother | None) -> TrackResult:
     clock = _Clock()
@@ -120,60 +163,22 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
     det = detect_object(frame.color_rgb, frame.depth, dcfg)
     clock.lap("detect")
     if isinstance(det, str):
-        res.reason = det
-        res.timings_ms = clock.total()
-        return res
+        return _done(res, clock, det)
     res.aoi_px = det.bbox_px
-    rng = np.random.default_rng(0)
     intr = frame.intrinsics
     plane: Plane | None = None
     defo: np.ndarray | None = None
     median_def = 0.0
-
     if tcfg.mode == "paper":
         model, res.maxima_px, confidence = _paper(det, tcfg)
         clock.lap("maxima")
         if model is None:
-            res.reason = "no AOI row has valid depth"
-            res.timings_ms = clock.total()
-            return res
+            return _done(res, clock, "no AOI row has valid depth")
     else:
-        plane, z, xn, yn = _fit_surface(det, frame, tcfg, rng)
-        if plane is None or plane.inlier_fraction < MIN_SURFACE_INLIER_FRACTION:
-            res.reason = ("could not fit the object's surface (too few valid depth pixels)" if plane is None else
-                          f"the object's top is not a surface: only {plane.inlier_fraction:.0%} of its pixels "
-                          f"lie within surface_inlier_m {tcfg.surface_inlier_m * 1e3:.1f} mm of the best plane")
-            res.timings_ms = clock.total()
-            return res
-        defo = deformation_map(z, det.aoi_mask, xn, yn, plane)
-        clock.lap("surface")
-        floor = 0.5 * tcfg.min_deformation_m
-        half = 3 if intr.width < 1000 else 4
-        maxima = best_scan_maxima(defo, det.origin_px, tcfg.scan, floor, half)
-        res.maxima_px = maxima.uv()
-        clock.lap("maxima")
-        fitted = fit_line(maxima, tcfg, rng)
-        if isinstance(fitted, str):
-            deepest = float(np.median(maxima.value_m)) if maxima.value_m.size else 0.0
-            res.max_deformation_m = max(deepest, 0.0)
-            if maxima.t.size < tcfg.min_line_points:
-                fitted = (f"no deformation reaches min_deformation_m {tcfg.min_deformation_m * 1e3:.1f} mm "
-                          f"({maxima.t.size} scan lines reach half of it)")
-            res.reason = fitted
-            res.timings_ms = clock.total()
-            return res
-        support = maxima.value_m[fitted.inliers]
-        model = extend_along(fitted, defo, det.origin_px, floor, float(support.max()), half)
-        median_def = float(np.median(support))
-        res.max_deformation_m = float(support.max())
-        if median_def < tcfg.min_deformation_m:
-            res.reason = (f"deepest deformation {median_def * 1e3:.1f} mm is below min_deformation_m "
-                          f"{tcfg.min_deformation_m * 1e3:.1f} mm")
-            res.timings_ms = clock.total()
-            return res
-        scanned = int((fitted.t[-1] - fitted.t[0]) // maxima.stride) + 1
-        confidence = min(1.0, int(fitted.inliers.sum()) / scanned) * min(
-            1.0, median_def / (2.0 * tcfg.min_deformation_m))
+        out = _surface_line(det, frame, tcfg, np.random.default_rng(0), res, clock)
+        if isinstance(out, str):
+            return _done(res, clock, out)
+        model, plane, defo, median_def, confidence = out
     clock.lap("fit")
 
     if smoother is not None:
@@ -185,9 +190,7 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
     if z_line is None and plane is not None:
         z_line = plane.intersect(pixel_rays(intr, uv))[:, 2]
     if z_line is None:
-        res.reason = "no valid depth along the line"
-        res.timings_ms = clock.total()
-        return res
+        return _done(res, clock, "no valid depth along the line")
     res.line_px = uv
     res.depth_m = z_line
     res.line_camera_m = deproject_pixels(intr, uv, z_line)
@@ -202,8 +205,7 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
     res.confidence = float(np.clip(confidence, 0.0, 1.0))
     res.found = True
     clock.lap("output")
-    res.timings_ms = clock.total()
-    return res
+    return _done(res, clock)
 
 
 def track_frame(frame: RGBDFrame, detection_cfg: DetectionConfig, tracker_cfg: TrackerConfig) -> TrackResult:
