@@ -207,3 +207,21 @@ def test_no_rotation_between_samples_is_refused(tmp_path, capsys) -> None:
         writer.add(camera.grab(T), T)
     assert main(["solve", str(tmp_path / "set"), "--out", str(tmp_path / "c.yaml")]) == 2
     assert "near-degenerate motion" in _one_error_line(capsys)
+
+
+def test_weak_geometry_warnings() -> None:
+    """Rotations about one axis only, small ones, few samples: each named in a warning."""
+    from calibration.solve import geometry_warnings
+    from calibration.solvers import Observation
+
+    obs = [Observation(make_transform(rotvec_to_matrix([0.0, 0.0, np.radians(a)]), [0.01 * a, 0.0, 0.0]),
+                       np.eye(4), np.zeros((0, 3)), np.zeros((0, 2))) for a in (0.0, 3.0, 6.0, 9.0, 12.0)]
+    geo, warns = geometry_warnings(obs, SolveOptions())
+    assert geo["max_rotation_deg"] == pytest.approx(12.0) and geo["axis_spread"] < 0.01
+    text = " | ".join(warns)
+    assert "only 5 samples" in text and "little rotation" in text and "nearly about one axis" in text
+
+
+def test_unknown_method_is_named(small_set, tmp_path, capsys) -> None:
+    assert main(["solve", str(small_set[0]), "--out", str(tmp_path / "c.yaml"), "--methods", "tsai,magic"]) == 2
+    assert "unknown method(s) magic" in _one_error_line(capsys)
