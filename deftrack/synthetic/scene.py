@@ -92,6 +92,8 @@ class SceneSpec:
                         ``camera_height_m`` / ``camera_tilt_deg`` looking at the sponge top centre.
     sponge_center_xy_m: footprint centre in the base frame; the sponge is ``sponge_size_m`` (l, w, h)
                         with its length along the direction ``sponge_yaw_deg`` from base x.
+    sponge_top_sag_m  : the undeformed top is domed, falling off towards the edges by
+                        ``sag * ((2x/l)^2 + (2y/w)^2) / 2`` (the corners by ``sag``); 0 = flat.
     groove            : "none", "line" or "curve".
     groove_angle_deg  : direction of the groove on the top face, from the sponge's length axis
                         (0 = along the length; with the default camera that is the image's vertical).
@@ -118,6 +120,7 @@ class SceneSpec:
     sponge_size_m: tuple[float, float, float] = (0.12, 0.08, 0.04)
     sponge_center_xy_m: tuple[float, float] = (0.45, 0.0)
     sponge_yaw_deg: float = 0.0
+    sponge_top_sag_m: float = 0.0
     groove: Literal["none", "line", "curve"] = "line"
     groove_angle_deg: float = 0.0
     groove_offset_m: float = 0.0
@@ -140,6 +143,9 @@ class SceneSpec:
             raise ValueError(f"SceneSpec.groove must be 'none', 'line' or 'curve', got {self.groove!r}")
         if any(s <= 0 for s in self.sponge_size_m):
             raise ValueError(f"SceneSpec.sponge_size_m must be positive, got {list(self.sponge_size_m)}")
+        if not 0.0 <= self.sponge_top_sag_m < 0.5 * self.sponge_size_m[2]:
+            raise ValueError(f"SceneSpec.sponge_top_sag_m must be in [0, half the sponge height), "
+                             f"got {self.sponge_top_sag_m}")
         if self.groove != "none":
             if not 0.0 <= self.groove_depth_m < self.sponge_size_m[2]:
                 raise ValueError(f"SceneSpec.groove_depth_m must be in [0, sponge height "
@@ -187,7 +193,8 @@ class SceneSpec:
             groove = Groove((self.groove_offset_m * normal[0], self.groove_offset_m * normal[1]), direction,
                             self.groove_depth_m, self.groove_width_m,
                             self.groove_curvature_per_m if self.groove == "curve" else 0.0, self.groove_length_m)
-        return Box(self.sponge_center_xy_m, self.sponge_size_m, np.radians(self.sponge_yaw_deg), groove)
+        return Box(self.sponge_center_xy_m, self.sponge_size_m, np.radians(self.sponge_yaw_deg), groove,
+                   self.sponge_top_sag_m)
 
 
 @dataclass
@@ -200,7 +207,8 @@ class GroundTruth:
     bottom_base_m / bottom_camera_m / bottom_px: the groove's deepest line (``depth_m`` below the top,
                           less in the fading ends of a groove of limited length).
     length_m            : the groove's length, None when it runs right across the top.
-    top_normal_base     : (3,) unit normal of the undeformed top face (out of the sponge), base frame.
+    top_normal_base     : (3,) unit normal of the undeformed top face (out of the sponge) at its centre,
+                          base frame.
     top_normal_camera   : (3,) the same in the camera frame.
     sponge_bbox_px      : (x, y, w, h) bounding box of the projected sponge corners.
     All arrays are empty (0 rows) for ``kind == "none"``.
@@ -312,7 +320,7 @@ def _ground_truth(spec: SceneSpec, box: Box, intr: Intrinsics, T_base_camera: np
         if g.length_m is not None:
             on_top &= np.abs(a) <= g.length_m / 2
         xy = xy[on_top]
-        top_local = np.column_stack([xy, np.full(len(xy), H)])
+        top_local = np.column_stack([xy, H - box.dome_at(xy[:, 0], xy[:, 1])])
         bottom_local = top_local.copy()
         bottom_local[:, 2] -= g.depth_along(a[on_top])
         top_b, bot_b = box.to_base(top_local), box.to_base(bottom_local)

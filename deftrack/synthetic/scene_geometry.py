@@ -87,6 +87,24 @@ class Box:
     size_m: tuple[float, float, float]
     yaw_rad: float = 0.0
     groove: Groove | None = None
+    #: The top face is domed: lowered by ``dome_m * ((2x/L)^2 + (2y/W)^2) / 2`` (corners by ``dome_m``).
+    dome_m: float = 0.0
+
+    def dome_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """How far the undeformed top lies below the box's height at local (x, y), metres."""
+        L, W, _ = self.size_m
+        return 0.5 * self.dome_m * ((2.0 * x / L) ** 2 + (2.0 * y / W) ** 2)
+
+    def drop_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """How far the (deformed) top lies below the box's height at local (x, y), metres."""
+        drop = self.dome_at(x, y) if self.dome_m else np.zeros(np.shape(x))
+        if self.groove is not None:
+            drop = drop + self.groove.depth_at(x, y)
+        return drop
+
+    @property
+    def max_drop_m(self) -> float:
+        return self.dome_m + (self.groove.depth_m if self.groove is not None else 0.0)
 
     @property
     def R_base_box(self) -> np.ndarray:
@@ -142,7 +160,7 @@ def cast_box(box: Box, origin_base: np.ndarray, dirs_base: np.ndarray) -> Hits:
     face_normal = np.zeros((idx.size, 3))
     face_normal[np.arange(idx.size), face[idx]] = -np.sign(d[idx, face[idx]])
     g = box.groove
-    if g is None or g.depth_m <= 0.0:
+    if box.max_drop_m <= 0.0:
         t[idx] = t_enter[idx]
         normal_local[idx] = face_normal
         return Hits(t, normal_local @ box.R_base_box.T, groove_m)
@@ -150,36 +168,39 @@ def cast_box(box: Box, origin_base: np.ndarray, dirs_base: np.ndarray) -> Hits:
     te, tx, dd = t_enter[idx], t_exit[idx], d[idx]
     p_enter = o + te[:, None] * dd
     from_top = face[idx] == 2
-    g_enter = g.depth_at(p_enter[:, 0], p_enter[:, 1])
-    wall_hit = (~from_top) & (p_enter[:, 2] <= H - g_enter)
-    # Below z = H - depth every point of the footprint is solid, so the crossing lies above it.
-    t_floor = np.minimum((H - g.depth_m - o[2]) / dd[:, 2], tx)
-    p_floor = o + t_floor[:, None] * dd
-    _, s0 = g.along_across(p_enter[:, 0], p_enter[:, 1])
-    _, s1 = g.along_across(p_floor[:, 0], p_floor[:, 1])
-    margin = 0.5 * g.width_m + 0.002
-    clear = from_top & (((s0 > margin) & (s1 > margin)) | ((s0 < -margin) & (s1 < -margin)))
+    wall_hit = (~from_top) & (p_enter[:, 2] <= H - box.drop_at(p_enter[:, 0], p_enter[:, 1]))
+    # Below z = H - max drop every point of the footprint is solid, so the crossing lies above it.
+    t_floor = np.minimum((H - box.max_drop_m - o[2]) / dd[:, 2], tx)
+    clear = np.zeros(te.shape, dtype=bool)
+    if box.dome_m == 0.0 and g is not None:
+        # Top-face rays that stay on one side of the groove hit the flat top where they enter.
+        p_floor = o + t_floor[:, None] * dd
+        _, s0 = g.along_across(p_enter[:, 0], p_enter[:, 1])
+        _, s1 = g.along_across(p_floor[:, 0], p_floor[:, 1])
+        margin = 0.5 * g.width_m + 0.002
+        clear = from_top & (((s0 > margin) & (s1 > margin)) | ((s0 < -margin) & (s1 < -margin)))
 
     t_hit = np.where(wall_hit | clear, te, np.inf)
     n_hit = np.where((wall_hit | clear)[:, None], face_normal, 0.0)
     march = np.flatnonzero(~(wall_hit | clear))
     if march.size:
-        t_m, ok = _march(g, o, dd[march], te[march], t_floor[march], tx[march], H)
+        t_m, ok = _march(box, o, dd[march], te[march], t_floor[march], tx[march])
         t_hit[march] = t_m
         pm = o + t_m[ok, None] * dd[march[ok]]
-        n_hit[march[ok]] = _heightfield_normal(g, pm[:, 0], pm[:, 1])
+        n_hit[march[ok]] = _heightfield_normal(box, pm[:, 0], pm[:, 1])
     t[idx] = t_hit
     normal_local[idx] = n_hit
-    got = np.isfinite(t)
-    p = o + np.where(got, t, 0.0)[:, None] * d
-    groove_m[got] = g.depth_at(p[got, 0], p[got, 1])
-    # Top-face hits off the groove keep their flat normal; groove hits got the heightfield normal above.
+    if g is not None:
+        got = np.isfinite(t)
+        p = o + np.where(got, t, 0.0)[:, None] * d
+        groove_m[got] = g.depth_at(p[got, 0], p[got, 1])
     return Hits(t, normal_local @ box.R_base_box.T, groove_m)
 
 
-def _march(g: Groove, o: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarray, t_exit: np.ndarray,
-           H: float) -> tuple[np.ndarray, np.ndarray]:
-    """First crossing of the rays with the top heightfield ``H - groove`` in [t0, t1]; inf where none."""
+def _march(box: Box, o: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarray,
+           t_exit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First crossing of the rays with the top heightfield ``H - drop`` in [t0, t1]; inf where none."""
+    H = box.size_m[2]
     s = np.linspace(0.0, 1.0, _MARCH_SAMPLES)
     ts = t0[:, None] + (t1 - t0)[:, None] * s[None, :]
 
@@ -187,7 +208,7 @@ def _march(g: Groove, o: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarr
         px = o[0] + tt * dd[..., 0]
         py = o[1] + tt * dd[..., 1]
         pz = o[2] + tt * dd[..., 2]
-        return pz - (H - g.depth_at(px, py))
+        return pz - (H - box.drop_at(px, py))
 
     fs = f(ts, d[:, None, :])
     fs[ts > t_exit[:, None] + 1e-12] = np.inf
@@ -211,11 +232,11 @@ def _march(g: Groove, o: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarr
     return t_out, ok
 
 
-def _heightfield_normal(g: Groove, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Unit upward normal of the surface z = H - groove(x, y) (local frame)."""
+def _heightfield_normal(box: Box, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Unit upward normal of the top surface z = H - drop(x, y) (local frame)."""
     e = 1e-4
-    gx = (g.depth_at(x + e, y) - g.depth_at(x - e, y)) / (2 * e)
-    gy = (g.depth_at(x, y + e) - g.depth_at(x, y - e)) / (2 * e)
+    gx = (box.drop_at(x + e, y) - box.drop_at(x - e, y)) / (2 * e)
+    gy = (box.drop_at(x, y + e) - box.drop_at(x, y - e)) / (2 * e)
     n = np.column_stack([gx, gy, np.ones_like(x)])
     return n / np.linalg.norm(n, axis=1, keepdims=True)
 

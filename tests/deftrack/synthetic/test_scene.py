@@ -191,3 +191,19 @@ def test_spec_to_dict_is_json_ready() -> None:
     assert d["groove"] == "curve" and d["seed"] == 3 and d["intrinsics"]["width"] == 848
     assert d["distractors"][0]["center_xy_m"] == [0.4, 0.1]
     np.testing.assert_allclose(d["T_base_camera"], spec.resolved_T_base_camera(), atol=1e-8)
+
+
+def test_domed_top() -> None:
+    r = render(SceneSpec(sponge_top_sag_m=0.004, groove_angle_deg=10.0, **EXACT))
+    t = r.truth
+    # The centreline follows the dome: at the sponge centre it is at full height, towards the ends lower.
+    local_x = t.centerline_base_m[:, 0] - 0.45
+    local_y = t.centerline_base_m[:, 1]
+    np.testing.assert_allclose(t.centerline_base_m[:, 2],
+                               0.04 - 0.002 * ((local_x / 0.06) ** 2 + (local_y / 0.04) ** 2), atol=1e-9)
+    uv = np.rint(t.bottom_px[::25]).astype(int)
+    np.testing.assert_allclose(_base_points(r, uv)[:, 2], t.bottom_base_m[::25, 2], atol=6e-4)
+    # A pixel near a corner of the top face sees it lowered by almost the full sag.
+    corner = np.array([[0.45 + 0.055, 0.035, 0.04 - 0.004 * (0.055**2 / 0.06**2 + 0.035**2 / 0.04**2) / 2]])
+    uvc = np.rint(project_points(t.intrinsics, apply(invert(t.T_base_camera), corner))).astype(int)
+    assert abs(_base_points(r, uvc)[0, 2] - corner[0, 2]) < 3e-4

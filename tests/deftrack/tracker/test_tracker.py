@@ -243,3 +243,17 @@ def test_a_white_object_without_a_flat_top_is_not_a_surface() -> None:
     frame.depth[y:y + h, x:x + w] = rng.integers(400, 700, size=(h, w)).astype(np.uint16)
     res = track_frame(frame, DET, SURFACE)
     assert not res.found and "not a surface" in res.reason
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_a_domed_top_is_not_a_deformation(seed: int) -> None:
+    """A top that falls off by 3 mm towards its corners: the plane fit leaves the dome below
+    min_deformation_m and only one-sided at the edges, while a groove is still found."""
+    flat = render(SceneSpec(groove="none", sponge_top_sag_m=0.003, sponge_yaw_deg=15.0 * seed, seed=seed))
+    res = track_frame(flat.frame, DET, SURFACE)
+    assert not res.found, res.reason
+    grooved = render(SceneSpec(groove_angle_deg=20.0, sponge_top_sag_m=0.003, sponge_yaw_deg=15.0 * seed,
+                               seed=seed))
+    res = track_frame(grooved.frame, DET, SURFACE)
+    assert res.found, res.reason
+    assert _mean_px_error(res, grooved.truth) < 1.5
