@@ -97,10 +97,10 @@ class Box:
 
     def drop_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """How far the (deformed) top lies below the box's height at local (x, y), metres."""
-        drop = self.dome_at(x, y) if self.dome_m else np.zeros(np.shape(x))
-        if self.groove is not None:
-            drop = drop + self.groove.depth_at(x, y)
-        return drop
+        if not self.dome_m:
+            return self.groove.depth_at(x, y) if self.groove is not None else np.zeros(np.shape(x))
+        drop = self.dome_at(x, y)
+        return drop + self.groove.depth_at(x, y) if self.groove is not None else drop
 
     @property
     def max_drop_m(self) -> float:
