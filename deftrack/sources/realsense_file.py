@@ -1,17 +1,22 @@
 """Play back RealSense SDK recordings (``.bag`` from the Viewer and older SDKs, ``.db3`` from SDK >= 2.57)
 with pyrealsense2, every frame, depth aligned to colour by ``rs.align``.
 
-Non-real-time playback is switched on before the pipeline starts (on the resolved profile), otherwise
-the first framesets are played in real time and dropped. The pipeline's framesets repeat the latest
-frame of the other stream; each new frame goes once into the same timestamp pairing as the ROS bag
-reader, and each pair becomes a frameset for ``rs.align`` (depth recorded registered already - same
-intrinsics, identity extrinsics - is passed through as recorded). The end of the file is
-``try_wait_for_frames`` returning False with the playback stopped. No SDK thread ever calls back into
-Python (a callback that needs the GIL while the main thread sits in a blocking SDK call deadlocks).
+The playback device is driven directly, not through ``rs.pipeline``: the pipeline starts the sensors one
+after the other while the file already plays, and under load it loses the first frames of the later
+sensor (seen in tests). Here the playback is paused, both sensors are started into one bounded C++
+frame queue, then resumed. Non-real-time playback makes each frame "blocking", so a full queue makes
+the playback wait: nothing is lost and memory stays flat. ``resume()`` returns only once the reading
+loop is waiting, so it runs on a helper thread while this thread drains the queue. No SDK thread calls
+into Python (a Python callback that needs the GIL while this thread sits in a blocking SDK call
+deadlocks). Colour and depth are paired by timestamp like the ROS bag reader; each pair becomes a
+frameset for ``rs.align`` (depth recorded registered already - same intrinsics, identity extrinsics - is
+passed through as recorded). The file has ended when the queue is empty, the playback is stopped and
+``resume()`` has returned.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,12 +32,13 @@ from deftrack.sources.realsense_common import (
     color_to_rgb,
     extrinsics_to_matrix,
     intrinsics_from_rs,
-    stop_quietly,
 )
 from deftrack.sources.text import one_line
 
-#: try_wait_for_frames timeout; the file has ended when it runs out and the playback says "stopped".
+#: Frames the playback may queue ahead of us.
+_QUEUE_FRAMES = 4
 _POLL_MS = 50
+#: No frame for this long while the playback is not stopped: give up.
 _STALL_MS = 10000
 
 
@@ -44,7 +50,11 @@ class RealSenseFileSource(RGBDSource):
         self.path = Path(path)
         self.name = str(self.path)
         self.config = config or SourceConfig()
-        self._pipeline = None
+        self._device = None
+        self._playback = None
+        self._open_sensors: list = []
+        self._resumer: threading.Thread | None = None
+        self._raw = None
         self._started = False
         self.color_intrinsics: Intrinsics | None = None
         self.depth_scale_m = 0.001
@@ -57,7 +67,7 @@ class RealSenseFileSource(RGBDSource):
         return SourceError(f"{self.path}: {what}")
 
     def open(self) -> None:
-        if self._pipeline is not None:
+        if self._device is not None:
             return
         import pyrealsense2 as rs
 
@@ -67,21 +77,14 @@ class RealSenseFileSource(RGBDSource):
             got = self.path.suffix or "no suffix"
             raise self._error(f"not a RealSense recording (expected .bag or .db3, got {got!r})")
         self._rs = rs
-        pipeline = rs.pipeline()
-        cfg = rs.config()
         try:
-            cfg.enable_device_from_file(str(self.path), repeat_playback=False)
-            profile = cfg.resolve(rs.pipeline_wrapper(pipeline))
+            device = rs.context().load_device(str(self.path))
         except RuntimeError as exc:
             raise self._error(f"cannot play back as a RealSense recording ({one_line(exc)})") from None
-        self._select_streams(profile)
-        profile.get_device().as_playback().set_real_time(False)
-        try:
-            started = pipeline.start(cfg)
-        except RuntimeError as exc:
-            raise self._error(f"cannot start playback ({one_line(exc)})") from None
-        started.get_device().as_playback().set_real_time(False)
-        self._pipeline = pipeline
+        self._select_streams(device)
+        self._device = device
+        self._playback = device.as_playback()
+        self._playback.set_real_time(False)
         self._started = False
         self._align = rs.align(rs.stream.color)
         self._holder: list = []
@@ -92,35 +95,38 @@ class RealSenseFileSource(RGBDSource):
         )
         self._composer.start(self._framesets)
 
-    def _select_streams(self, profile: object) -> None:
+    def _select_streams(self, device: object) -> None:
         rs = self._rs
         depth = color = None
-        streams = profile.get_streams()
-        listing = ", ".join(f"{p.stream_type().name} {p.format().name}" for p in streams) or "none"
-        for prof in streams:
-            if prof.stream_type() == rs.stream.depth and prof.format() == rs.format.z16 and depth is None:
-                depth = prof
-            elif prof.stream_type() == rs.stream.color and color is None:
-                color = prof
+        seen = []
+        for sensor in device.query_sensors():
+            for prof in sensor.get_stream_profiles():
+                seen.append(f"{prof.stream_type().name} {prof.format().name}")
+                if prof.stream_type() == rs.stream.depth and prof.format() == rs.format.z16 and depth is None:
+                    depth = (sensor, prof)
+                elif prof.stream_type() == rs.stream.color and color is None:
+                    color = (sensor, prof)
+        listing = ", ".join(seen) or "none"
         if depth is None:
             raise self._error(f"no Z16 depth stream in the recording (streams: {listing})")
         if color is None:
             raise self._error(f"no colour stream in the recording (streams: {listing})")
-        self._color_format = color.format().name
+        self._color_format = color[1].format().name
         if self._color_format not in COLOR_FORMATS:
             raise self._error(
                 f"colour format {self._color_format!r} is not supported, expected one of {', '.join(COLOR_FORMATS)}"
             )
         try:
-            T_color_depth = extrinsics_to_matrix(depth.get_extrinsics_to(color))
+            T_color_depth = extrinsics_to_matrix(depth[1].get_extrinsics_to(color[1]))
         except RuntimeError:
             raise self._error("the recording holds no depth-to-colour extrinsics, so depth cannot be aligned") from None
-        self.color_intrinsics = intrinsics_from_rs(color.as_video_stream_profile().get_intrinsics())
-        depth_intrinsics = intrinsics_from_rs(depth.as_video_stream_profile().get_intrinsics())
+        self.color_intrinsics = intrinsics_from_rs(color[1].as_video_stream_profile().get_intrinsics())
+        depth_intrinsics = intrinsics_from_rs(depth[1].as_video_stream_profile().get_intrinsics())
         # Depth recorded registered already (same camera model, identity extrinsics): rs.align would
         # only blur it (its footprint rule takes the min over 2x2 pixels) and blank the last row/column.
         self.registered = depth_intrinsics == self.color_intrinsics and np.allclose(T_color_depth, np.eye(4), atol=1e-9)
-        self.depth_scale_m = float(profile.get_device().first_depth_sensor().get_depth_scale())
+        self.depth_scale_m = float(depth[0].as_depth_sensor().get_depth_scale())
+        self._streams = {DEPTH: depth, COLOR: color}
 
     def _frameset(self, depth: object, color: object) -> object:
         self._holder[:] = [depth, color]
@@ -148,37 +154,43 @@ class RealSenseFileSource(RGBDSource):
             },
         )
 
-    def _new_frames(self) -> Iterator[tuple[int, object]]:
-        """Each colour and depth frame of the file once, as (COLOR or DEPTH, frame), in playback order."""
+    def _play(self) -> Iterator[tuple[int, object]]:
+        """Each colour and depth frame of the file once, as (COLOR or DEPTH, frame), in file order."""
         rs = self._rs
-        last: dict[int, tuple[int, float]] = {}
-        playback = self._pipeline.get_active_profile().get_device().as_playback()
-        waited_ms = 0
+        self._raw = rs.frame_queue(_QUEUE_FRAMES)
+        self._playback.pause()
+        # One sensor may carry both streams; open each sensor once with all its chosen profiles.
+        by_sensor: dict[int, tuple[object, list]] = {}
+        for sensor, prof in self._streams.values():
+            by_sensor.setdefault(id(sensor), (sensor, []))[1].append(prof)
+        for sensor, profiles in by_sensor.values():
+            sensor.open(profiles)
+            self._open_sensors.append(sensor)
+        for sensor, _ in by_sensor.values():
+            # Keyword: positionally pybind picks the callback overload (a frame_queue is callable), which
+            # would call back into Python on the SDK's thread.
+            sensor.start(queue=self._raw)
+        self._resumer = threading.Thread(target=self._playback.resume, name="realsense-playback", daemon=True)
+        self._resumer.start()
+        stream_of = {rs.stream.depth: DEPTH, rs.stream.color: COLOR}
+        idle_ms = 0
         while True:
             try:
-                ok, frameset = self._pipeline.try_wait_for_frames(_POLL_MS)
+                ok, frame = self._raw.try_wait_for_frame(_POLL_MS)
             except RuntimeError as exc:
                 raise self._error(f"playback failed ({one_line(exc)})") from None
-            if not ok:
-                waited_ms += _POLL_MS
-                if playback.current_status() == rs.playback_status.stopped:
-                    return
-                if waited_ms > _STALL_MS:
-                    raise self._error(f"playback stalled: no frame within {_STALL_MS / 1000:.0f} s")
+            if ok:
+                idle_ms = 0
+                stream = stream_of.get(frame.get_profile().stream_type())
+                if stream is not None:
+                    yield stream, frame
                 continue
-            waited_ms = 0
-            batch = []
-            for frame in frameset:
-                stype = frame.get_profile().stream_type()
-                stream = DEPTH if stype == rs.stream.depth else COLOR if stype == rs.stream.color else None
-                if stream is None:
-                    continue
-                key = (int(frame.get_frame_number()), float(frame.get_timestamp()))
-                if last.get(stream) != key:
-                    last[stream] = key
-                    batch.append((stream, frame))
-            batch.sort(key=lambda sf: sf[1].get_timestamp())
-            yield from batch
+            idle_ms += _POLL_MS
+            if not self._resumer.is_alive() and self._playback.current_status() == rs.playback_status.stopped:
+                if idle_ms >= 2 * _POLL_MS:
+                    return
+            elif idle_ms > _STALL_MS:
+                raise self._error(f"playback stalled: no frame within {_STALL_MS / 1000:.0f} s")
 
     def frames(self) -> Iterator[RGBDFrame]:
         if self._started:
@@ -187,8 +199,9 @@ class RealSenseFileSource(RGBDSource):
         self.open()
         self._started = True
         pairer = self._pairer = StreamPairer(self.config.pair_tolerance_s)
+        self._counts = dict.fromkeys(self._counts, 0)
         index = 0
-        for stream, frame in self._new_frames():
+        for stream, frame in self._play():
             self._counts["color_messages" if stream == COLOR else "depth_messages"] += 1
             for c, d in pairer.push(stream, Stamped(frame.get_timestamp() / 1000.0, frame)):
                 yield self._make_frame(c, d, index)
@@ -208,8 +221,17 @@ class RealSenseFileSource(RGBDSource):
         return out
 
     def close(self) -> None:
-        pipeline, self._pipeline = self._pipeline, None
-        stop_quietly(pipeline, self.name)
-        self._composer = self._framesets = self._align = None
+        for sensor in self._open_sensors:
+            for step in (sensor.stop, sensor.close):
+                try:
+                    step()
+                except RuntimeError:
+                    pass  # not started, or already stopped by the end of the file
+        self._open_sensors.clear()
+        if self._resumer is not None:
+            self._resumer.join(timeout=_STALL_MS / 1000)
+            self._resumer = None
+        self._composer = self._framesets = self._align = self._raw = None
         self._holder = []
+        self._device = self._playback = None
         self._started = False

@@ -131,6 +131,6 @@ def test_not_a_realsense_recording(tmp_path, make_frames):
     path = tmp_path / "rec"
     write_ros2_bag(path, make_frames(1))
     (db3,) = path.glob("*.db3")
-    # A plain ROS 2 bag is not an SDK recording: the SDK refuses it, with the file named.
+    # A plain ROS 2 bag is not an SDK recording: the SDK finds no depth stream in it.
     msg = open_error(RealSenseFileSource(db3), db3)
-    assert "cannot play back as a RealSense recording" in msg
+    assert "no Z16 depth stream in the recording" in msg

@@ -17,7 +17,7 @@ from deftrack.transforms import invert, rotation_angle_deg
 pytestmark = pytest.mark.timeout(120)
 
 #: Its one colour frame is 0.10 s and 0.27 s from the two depth frames (6 fps streams).
-LOOSE = SourceConfig(pair_tolerance_s=0.3)
+LOOSE = SourceConfig(pair_tolerance_s=0.15)
 
 
 @pytest.fixture
@@ -40,6 +40,8 @@ def test_sdk_playback_reads_it(recording):
     assert (i.width, i.height) == (640, 480)
     np.testing.assert_allclose([i.fx, i.fy, i.ppx, i.ppy], [613.20, 613.42, 319.94, 239.18], atol=0.01)
     assert stats["alignment"] == "rs.align"
+    assert (stats["color_messages"], stats["depth_messages"], stats["unpaired_depth"]) == (1, 2, 1)
+    assert f.meta["depth_frame_number"] == 169  # the nearer of the two depth frames
     assert (f.depth > 0).mean() > 0.95
     # A desk scene at arm's length.
     assert 0.5 < np.median(f.depth_m[f.depth > 0]) < 3.0
@@ -69,14 +71,15 @@ def test_the_two_readers_agree(recording):
     np.testing.assert_array_equal(sdk.color_rgb, ours.color_rgb)
     assert sdk.intrinsics == ours.intrinsics
     assert sdk.stamp_s == pytest.approx(ours.stamp_s, abs=1e-6)
-    # The SDK's pipeline pairs the colour frame with the later depth frame, we with the nearer one,
-    # and the static scene barely changed between them.
-    assert sdk.meta["depth_stamp_s"] == pytest.approx(360.981765, abs=1e-6)
+    # Both pair the colour frame with the nearer depth frame.
+    assert sdk.meta["depth_stamp_s"] == pytest.approx(360.815089, abs=1e-6)
     assert ours.meta["depth_stamp_s"] == pytest.approx(360.815089, abs=1e-6)
+    # Same footprint rule, so the same pixels get depth; values differ by the z convention only
+    # (rs.align keeps the depth camera's z, we the colour camera's; the 0.95 deg rotation makes < 1 %).
+    assert np.mean((sdk.depth > 0) == (ours.depth > 0)) > 0.999
     both = (sdk.depth > 0) & (ours.depth > 0)
-    assert both.mean() > 0.95
     rel = np.abs(sdk.depth_m[both] - ours.depth_m[both]) / sdk.depth_m[both]
-    assert np.median(rel) < 0.015
+    assert np.percentile(rel, 99) < 0.01
 
 
 def test_our_alignment_matches_rs_align_on_the_same_frame(recording):
