@@ -18,16 +18,6 @@ from deftrack.sources.config import CameraConfig, FiltersConfig
 from deftrack.sources.realsense_common import intrinsics_from_rs, stop_quietly
 from deftrack.sources.text import one_line
 
-#: CameraConfig.visual_preset -> rs.rs400_visual_preset member names.
-_PRESETS = {
-    "default": "default",
-    "high_accuracy": "high_accuracy",
-    "high_density": "high_density",
-    "medium_density": "medium_density",
-    "hand": "hand",
-}
-
-
 
 def attached_serials() -> list[str]:
     """Serial numbers of the RealSense devices attached now."""
@@ -124,14 +114,16 @@ class RealSenseLiveSource(RGBDSource):
             depth_sensor = profile.get_device().first_depth_sensor()
             self.depth_scale_m = float(depth_sensor.get_depth_scale())
             if depth_sensor.supports(rs.option.visual_preset):
-                preset = getattr(rs.rs400_visual_preset, _PRESETS[cam.visual_preset])
+                # CameraConfig.visual_preset names are rs.rs400_visual_preset member names.
+                preset = getattr(rs.rs400_visual_preset, cam.visual_preset)
                 depth_sensor.set_option(rs.option.visual_preset, float(int(preset)))
             color_profile = profile.get_stream(rs.stream.color).as_video_stream_profile()
             self.color_intrinsics = intrinsics_from_rs(color_profile.get_intrinsics())
             self._filters = make_depth_filters(cam.filters)
             self._align = rs.align(rs.stream.color)
+            # Auto-exposure settles and the temporal filter fills its history.
             for _ in range(cam.warmup_frames):
-                self._wait()
+                filter_and_align(self._wait(), self._filters, self._align)
         except BaseException:
             self.close()
             raise

@@ -73,3 +73,14 @@ def test_filter_chain_on_played_back_frames(tmp_path, make_frames):
     floor = (raw > 800) & (out > 0)
     # (smoothing and the disparity round trip move a ramp by a few mm at 1 m)
     assert np.median(np.abs(out[floor].astype(int) - raw[floor]) / raw[floor]) < 0.005
+
+
+def test_every_visual_preset_name_is_an_sdk_preset():
+    import typing
+
+    import pyrealsense2 as rs
+
+    names = typing.get_args(typing.get_type_hints(CameraConfig)["visual_preset"])
+    assert set(names) >= {"high_accuracy", "default"}
+    for name in names:
+        assert isinstance(getattr(rs.rs400_visual_preset, name), rs.rs400_visual_preset)
