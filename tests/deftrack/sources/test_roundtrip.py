@@ -226,3 +226,15 @@ def test_iterating_twice_replays_the_recording(tmp_path, make_frames, same_frame
         first, second = list(source), list(source)
     same_frames(first, list(make_frames(3)), intrinsics_tol=1e-4)
     same_frames(second, list(make_frames(3)), intrinsics_tol=1e-4)
+
+
+def test_sdk_depth_units_are_read_by_both_readers(tmp_path, make_frames):
+    """0.1 mm depth units, recorded as the depth sensor's option, come back from both readers."""
+    frames = list(make_frames(2))
+    for f in frames:
+        f.depth_scale_m = 0.0001
+    write_realsense_recording(tmp_path / "fine.db3", frames)
+    for cls in (RealSenseFileSource, RosbagSource):
+        got = read_all(cls(tmp_path / "fine.db3"))
+        assert [g.depth_scale_m for g in got] == pytest.approx([0.0001, 0.0001], rel=1e-6), cls.__name__
+        np.testing.assert_array_equal(got[1].depth, frames[1].depth)
