@@ -38,7 +38,6 @@ log = logging.getLogger(__name__)
 ROS_DEPTH_SCALE_M = 0.001
 
 
-
 def _stamp_s(msg: object, bag_time_ns: int) -> float:
     """Header stamp in seconds; the bag's receive time where the header carries none."""
     st = msg.header.stamp

@@ -20,9 +20,8 @@ import numpy as np
 
 from deftrack.frames import Intrinsics, RGBDFrame
 from deftrack.sources.ros_images import DISTORTION_TO_ROS
+from deftrack.sources.rosbag_source import ROS_DEPTH_SCALE_M
 from deftrack.transforms import check_transform, matrix_to_rotvec
-
-ROS_DEPTH_SCALE_M = 0.001
 
 
 @dataclass(frozen=True)
@@ -161,6 +160,10 @@ def _write(
     depth_stamp_offset_s: float,
     write_extrinsics: bool,
 ) -> int:
+    if color_encoding not in ("rgb8", "bgr8", "mono8"):
+        raise ValueError(f"color_encoding must be rgb8, bgr8 or mono8, got {color_encoding!r}")
+    if depth_encoding not in ("16UC1", "32FC1"):
+        raise ValueError(f"depth_encoding must be 16UC1 or 32FC1, got {depth_encoding!r}")
     msgs = _Messages(ros1)
     if (unaligned_depth is None) != (depth_camera is None):
         raise ValueError("unaligned_depth and depth_camera go together: give both or neither")
