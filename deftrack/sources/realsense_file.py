@@ -42,7 +42,6 @@ _POLL_MS = 50
 _STALL_MS = 10000
 
 
-
 class RealSenseFileSource(RGBDSource):
     """RGB-D frames of a RealSense SDK recording, played back by pyrealsense2."""
 
