@@ -108,6 +108,15 @@ def _pixels_in_box(uv: np.ndarray, det: Detection) -> tuple[np.ndarray, np.ndarr
     return ui, vi
 
 
+def robust_max(values_m: np.ndarray, window: int = 5) -> float:
+    """The largest running median (over ``window`` neighbouring scan lines) of the deformation along the
+    line: a single scan line that sees past the object (through the groove's open end, say) cannot set it."""
+    v = np.asarray(values_m, dtype=float)
+    if v.size < window:
+        return float(np.median(v)) if v.size else 0.0
+    return float(np.median(np.lib.stride_tricks.sliding_window_view(v, window), axis=1).max())
+
+
 def _done(res: TrackResult, clock: _Clock, reason: str = "") -> TrackResult:
     res.reason = reason
     res.timings_ms = clock.total()
@@ -140,11 +149,11 @@ def _surface_line(det: Detection, frame: RGBDFrame, tcfg: TrackerConfig, rng: np
         return fitted
     support = maxima.value_m[fitted.inliers]
     median_def = float(np.median(support))
-    res.max_deformation_m = float(support.max())
+    res.max_deformation_m = robust_max(support)
     if median_def < tcfg.min_deformation_m:
         return (f"deepest deformation {median_def * 1e3:.1f} mm is below min_deformation_m "
                 f"{tcfg.min_deformation_m * 1e3:.1f} mm")
-    model = extend_along(fitted, defo, det.origin_px, floor, float(support.max()), half)
+    model = extend_along(fitted, defo, det.origin_px, floor, res.max_deformation_m, half)
     scanned = int((fitted.t[-1] - fitted.t[0]) // maxima.stride) + 1
     confidence = min(1.0, int(fitted.inliers.sum()) / scanned) * min(
         1.0, median_def / (2.0 * tcfg.min_deformation_m))
