@@ -208,9 +208,8 @@ def run_guide(
             failed = [c for c in run.checks if not c.ok]
             if failed:
                 run.outcome = "checks_failed"
-                run.message = "safety checks failed, nothing moved: " + "; ".join(
-                    f"{c.name}: {c.detail}" for c in failed
-                )
+                run.message = (f"safety checks failed, nothing moved: {', '.join(c.name for c in failed)} "
+                               f"(first: {failed[0].detail.split('; ')[0]})")
                 return run
             run.timings_ms["frame_to_command"] = (time.perf_counter() - t_start) * 1e3
             if not execute:
