@@ -108,6 +108,18 @@ def _pixels_in_box(uv: np.ndarray, det: Detection) -> tuple[np.ndarray, np.ndarr
     return ui, vi
 
 
+def surface_above_bottom(plane: Plane, rays: np.ndarray, deformation_m: np.ndarray) -> np.ndarray:
+    """(N, 3) points on the fitted surface straight above (along its normal) the groove bottom seen along
+    ``rays`` (N, 3), z = 1, camera frame, at ``deformation_m`` (N,) below the surface.
+
+    Where the tool meets the object is above the bottom, not where the viewing ray enters the surface:
+    seen at an angle, those differ by depth * tan(angle), 1.6 mm for a 10 mm groove seen 9 deg off.
+    """
+    d = np.asarray(deformation_m, dtype=float)[:, None]
+    bottom = rays * ((1.0 + d[:, 0] / plane.dist_m) / (rays @ plane.abc))[:, None]
+    return bottom + d * plane.normal_camera
+
+
 def robust_max(values_m: np.ndarray, window: int = 5) -> float:
     """The largest running median (over ``window`` neighbouring scan lines) of the deformation along the
     line: a single scan line that sees past the object (through the groove's open end, say) cannot set it."""
@@ -204,11 +216,11 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
     res.depth_m = z_line
     res.line_camera_m = deproject_pixels(intr, uv, z_line)
     if plane is not None and defo is not None:
-        res.surface_camera_m = plane.intersect(pixel_rays(intr, uv))
-        res.normal_camera = np.tile(plane.normal_camera, (uv.shape[0], 1))
         d_line = defo[vi, ui].astype(np.float64)
         filled = _sample_along(d_line, d_line > -0.5)
         res.deformation_m = filled if filled is not None else np.full(uv.shape[0], median_def)
+        res.normal_camera = np.tile(plane.normal_camera, (uv.shape[0], 1))
+        res.surface_camera_m = surface_above_bottom(plane, pixel_rays(intr, uv), res.deformation_m)
     res.shape = model.shape
     res.angle_deg = image_angle_deg(uv) if uv.shape[0] >= 2 else 0.0
     res.confidence = float(np.clip(confidence, 0.0, 1.0))
