@@ -220,12 +220,33 @@ class RealSenseFileSource(RGBDSource):
         return out
 
     def close(self) -> None:
-        for sensor in self._open_sensors:
-            for step in (sensor.stop, sensor.close):
-                try:
-                    step()
-                except RuntimeError:
-                    pass  # not started, or already stopped by the end of the file
+        # Closed before the end of the file, the playback thread sits blocked on the full queue and
+        # sensor.stop() waits for it: keep draining the queue until the sensors have stopped.
+        stopped = threading.Event()
+        drainer = None
+        if self._raw is not None and self._open_sensors:
+            raw = self._raw
+
+            def drain() -> None:
+                while not stopped.is_set():
+                    try:
+                        raw.try_wait_for_frame(_POLL_MS)
+                    except RuntimeError:
+                        return
+
+            drainer = threading.Thread(target=drain, name="realsense-drain", daemon=True)
+            drainer.start()
+        try:
+            for sensor in self._open_sensors:
+                for step in (sensor.stop, sensor.close):
+                    try:
+                        step()
+                    except RuntimeError:
+                        pass  # not started, or already stopped by the end of the file
+        finally:
+            stopped.set()
+            if drainer is not None:
+                drainer.join()
         self._open_sensors.clear()
         if self._resumer is not None:
             self._resumer.join(timeout=_STALL_MS / 1000)

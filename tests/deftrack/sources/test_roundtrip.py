@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
 import pytest
@@ -238,3 +239,23 @@ def test_sdk_depth_units_are_read_by_both_readers(tmp_path, make_frames):
         got = read_all(cls(tmp_path / "fine.db3"))
         assert [g.depth_scale_m for g in got] == pytest.approx([0.0001, 0.0001], rel=1e-6), cls.__name__
         np.testing.assert_array_equal(got[1].depth, frames[1].depth)
+
+
+@pytest.mark.timeout(30)
+def test_sdk_playback_closed_before_the_end_of_the_file(tmp_path, make_frames, same_frames):
+    """Stopping after the first frame while the playback has filled its queue (``--max-frames``,
+    ``--frame N``) closes the file instead of waiting forever; the file then plays again in full."""
+    write_realsense_recording(tmp_path / "rec.db3", make_frames(N))
+    source = RealSenseFileSource(tmp_path / "rec.db3")
+    with source:
+        frames = source.frames()
+        first = next(frames)
+        deadline = time.monotonic() + 5.0
+        # The playback fills the bounded queue behind the frame we hold, then blocks.
+        while source._raw is not None and source._raw.size() < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        frames.close()
+        source.close()
+        again = list(source)
+    same_frames([first], list(make_frames(1)), intrinsics_tol=1e-4)
+    same_frames(again, list(make_frames(N)), intrinsics_tol=1e-4)
