@@ -25,5 +25,14 @@ def write_atomic(path: str | Path, text: str) -> None:
         raise
 
 
+def check_writable_dir(path: str | Path) -> None:
+    """Create the folder ``path`` if needed and prove a file can be written there (raises ``OSError``)."""
+    p = Path(path)
+    p.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".write-test.", suffix=".tmp", dir=p)
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def write_json_atomic(path: str | Path, data: object) -> None:
     write_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from deftrack import __version__
-from deftrack.atomic import write_json_atomic
+from deftrack.atomic import check_writable_dir, write_json_atomic
 from deftrack.config import Config
 from deftrack.errors import DeftrackError, SourceError
 from deftrack.frames import RGBDFrame
@@ -179,6 +179,11 @@ def run_guide(
     calib = load_calibration(calibration_path)
     factory = robot_factory or make_robot
     record_dir = Path(runs_dir if runs_dir is not None else config.guide.runs_dir)
+    try:
+        # The record is written at the end: find out now that it cannot be, before anything moves.
+        check_writable_dir(record_dir)
+    except OSError as exc:
+        raise DeftrackError(f"{record_dir}: cannot write run records there ({exc.strerror})") from None
     T_flange_tcp = tcp_transform(config.robot)
     t_start = time.perf_counter()
 

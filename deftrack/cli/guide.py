@@ -81,7 +81,9 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 frame = int(frame)
             except ValueError:
-                raise DeftrackError(f"--frame: expected a frame index or 'last', got {args.frame!r}") from None
+                frame = -1
+            if frame < 0:
+                raise DeftrackError(f"--frame: expected a frame index (0, 1, ...) or 'last', got {args.frame!r}")
         run = run_guide(
             args.source, config, calibration, task=args.task, frame=frame, execute=args.execute,
             robot_backend=args.robot, host=args.host, reader=args.reader, runs_dir=args.runs_dir,

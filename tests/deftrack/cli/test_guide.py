@@ -14,6 +14,7 @@ import pytest
 
 from deftrack.cli.guide import main
 from deftrack.config import Config
+from deftrack.errors import DeftrackError
 from deftrack.guide import run_guide
 from deftrack.synthetic.scene import SceneSpec
 from deftrack.transforms import invert
@@ -300,3 +301,26 @@ def test_ctrl_c_during_a_move_stops_the_arm(make_recording, make_calibration, tm
     assert not emulator.state()["moving"]
     last = emulator.motions()[-1]
     assert last["end_reason"] in ("stopl", "program_stopped")
+
+
+def test_unwritable_runs_dir_fails_before_anything_moves(make_recording, make_calibration, tmp_path, capsys):
+    rec, truth = make_recording(SLANTED, n_frames=1)
+    not_a_folder = tmp_path / "runs"
+    not_a_folder.write_text("a file where the runs folder should be\n")
+    held = HeldSim()
+    with pytest.raises(DeftrackError, match="runs: cannot write run records"):
+        run_guide(str(rec), Config(), make_calibration(truth.T_base_camera), execute=True,
+                  runs_dir=not_a_folder, robot_factory=held)
+    assert held.robot is None, "the robot was connected although no run record could be written"
+    code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--execute",
+                              "--runs-dir", not_a_folder], capsys)
+    assert code == 2 and out == "" and err.strip().count("\n") == 0
+    assert not_a_folder.read_text() == "a file where the runs folder should be\n"
+
+
+def test_negative_frame_index_is_a_usage_error(make_recording, make_calibration, tmp_path, capsys):
+    rec, truth = make_recording(SLANTED, n_frames=1)
+    code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--frame", "-1",
+                              "--runs-dir", tmp_path], capsys)
+    assert code == 2 and out == ""
+    assert "--frame: expected a frame index (0, 1, ...) or 'last', got '-1'" in err
