@@ -15,6 +15,17 @@ from deftrack.cli.common import EXIT_OK, run_cli, setup_logging
 PROG = "deftrack-track"
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description="Find the deformation in RGB-D frames.")
     p.add_argument("source", help="a recording (.bag, .db3, .mcap, ROS 2 bag folder), 'realsense[:SERIAL]' or 'demo'")
@@ -27,7 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-topic", help="colour image topic in a ROS bag")
     p.add_argument("--depth-topic", help="depth image topic in a ROS bag")
     p.add_argument("--info-topic", help="colour camera_info topic in a ROS bag")
-    p.add_argument("--max-frames", type=int, help="stop after this many frames (a live camera runs until Ctrl-C)")
+    p.add_argument("--max-frames", type=positive_int,
+                   help="stop after this many frames (a live camera runs until Ctrl-C)")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output on standard error")
     return p
 

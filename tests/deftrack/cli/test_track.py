@@ -114,3 +114,15 @@ def test_bad_config_value_names_the_key(make_recording, tmp_path, capsys):
     cfg.write_text("detection:\n  min_area_px: 0\n")
     code, out, err = run_cli([rec, "--config", cfg], capsys)
     assert code == 2 and "cell.yaml: detection.min_area_px must be >= 1" in err
+
+
+@pytest.mark.timeout(60)
+def test_max_frames_stops_an_sdk_recording_early(capsys):
+    code, out, err = run_cli(["demo", "--json", "--max-frames", 2], capsys)
+    assert code == 0, err
+    assert [json.loads(line)["frame"] for line in out.strip().splitlines()] == [0, 1]
+    for bad in ("0", "-1", "two"):
+        with pytest.raises(SystemExit) as exc:
+            main(["demo", "--max-frames", bad])
+        assert exc.value.code == 2
+        assert f"--max-frames: expected a whole number >= 1, got '{bad}'" in capsys.readouterr().err
