@@ -21,7 +21,7 @@ COEFFS = {
 
 @pytest.mark.parametrize("model", [*COEFFS, "plumb_bob"])
 def test_deproject_and_project_match_librealsense(model: str) -> None:
-    rs = pytest.importorskip("pyrealsense2")
+    import pyrealsense2 as rs
     coeffs = COEFFS["brown_conrady" if model == "plumb_bob" else model]
     intr = Intrinsics(1280, 720, 912.3, 910.8, 641.2, 358.7, model, coeffs)
     rs_intr = intrinsics_to_rs(intr)

@@ -30,8 +30,8 @@ def emulator():
 
 @pytest.fixture(scope="module")
 def clients(emulator):
-    rtde_control = pytest.importorskip("rtde_control")
-    rtde_receive = pytest.importorskip("rtde_receive")
+    import rtde_control
+    import rtde_receive
     receive = rtde_receive.RTDEReceiveInterface(HOST)
     control = rtde_control.RTDEControlInterface(HOST)
     yield control, receive
@@ -97,7 +97,7 @@ def test_parse_program_reads_offset_and_injected_path():
 
 # ---- on the wire ---------------------------------------------------------------------------------------
 def test_receive_interface_reads_start_joints_and_consistent_tcp(emulator):
-    rtde_receive = pytest.importorskip("rtde_receive")
+    import rtde_receive
     receive = rtde_receive.RTDEReceiveInterface(HOST)
     try:
         assert np.allclose(receive.getActualQ(), START_Q, atol=1e-9)
@@ -130,7 +130,7 @@ def test_control_interface_connects_and_runs_its_program(emulator, clients):
 
 
 def test_dashboard_client_answers(emulator):
-    dashboard_client = pytest.importorskip("dashboard_client")
+    import dashboard_client
     dash = dashboard_client.DashboardClient(HOST)
     dash.connect()
     try:
@@ -187,7 +187,7 @@ def test_protective_stop_stops_program_and_sync_move_returns_false(emulator, cli
     covered = (motion["samples"][-1][1] - start[0]) / 0.08
     assert 0.4 <= covered < 0.6   # fired at 40 %, then a short braking distance
     # Recovery as the doc prescribes: unlock on the dashboard, re-upload the script.
-    dashboard_client = pytest.importorskip("dashboard_client")
+    import dashboard_client
     dash = dashboard_client.DashboardClient(HOST)
     dash.connect()
     dash.unlockProtectiveStop()
@@ -199,8 +199,8 @@ def test_protective_stop_stops_program_and_sync_move_returns_false(emulator, cli
 
 
 def test_upper_range_registers_and_movej():
-    rtde_control = pytest.importorskip("rtde_control")
-    rtde_receive = pytest.importorskip("rtde_receive")
+    import rtde_control
+    import rtde_receive
     host = "127.0.0.13"
     interface = rtde_control.RTDEControlInterface
     flags = interface.FLAG_UPLOAD_SCRIPT | interface.FLAG_UPPER_RANGE_REGISTERS

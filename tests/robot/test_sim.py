@@ -278,7 +278,6 @@ def test_factory_and_tcp_transform() -> None:
 
 
 def test_factory_builds_the_ur_backend_with_the_host() -> None:
-    pytest.importorskip("robot.ur_backend")
     from robot.ur_backend import URRobot
 
     robot = make_robot(RobotConfig(), "ur", host="192.0.2.7")

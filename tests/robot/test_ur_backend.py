@@ -16,7 +16,6 @@ from robot.config import RobotConfig
 from robot.emulator.process import EmulatorProcess
 from robot.ur_backend import URRobot, build_movel_path
 
-pytest.importorskip("rtde_control")
 pytestmark = pytest.mark.timeout(60, method="thread")
 
 HOST = "127.0.0.31"

@@ -6,12 +6,11 @@ import pytest
 
 from deftrack.sources.realsense_file import RealSenseFileSource
 from deftrack.sources.rosbag_source import RosbagSource
+from deftrack.synthetic import scene
 from deftrack.synthetic.write_realsense import write_realsense_recording
 from deftrack.synthetic.write_rosbag import write_ros1_bag, write_ros2_bag
 
 pytestmark = pytest.mark.timeout(120)
-
-scene = pytest.importorskip("deftrack.synthetic.scene")
 
 
 def rendered_frames(n: int = 3) -> list:
