@@ -35,4 +35,5 @@ def check_writable_dir(path: str | Path) -> None:
 
 
 def write_json_atomic(path: str | Path, data: object) -> None:
+    """Write ``data`` as indented JSON to ``path`` with :func:`write_atomic`."""
     write_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")

@@ -61,6 +61,7 @@ class GuideRun:
         return [{"name": p["name"], "pose": [round(v, 6) for v in p["pose"]]} for p in self.trajectory.pose_vectors()]
 
     def to_json(self) -> dict:
+        """The ``--json`` object: poses and ``path_base_m`` in the base frame (m, UR rotation vectors in rad)."""
         return {
             "frame": int(self.frame),
             "stamp_s": float(self.stamp_s),

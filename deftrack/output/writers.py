@@ -26,6 +26,8 @@ CSV_COLUMNS = [
 
 
 def csv_row(r: TrackResult) -> list:
+    """One ``tracks.csv`` row (``CSV_COLUMNS`` order): line ends in colour pixels, their 3D points (on the
+    fitted surface where there is one) in the camera optical frame in metres, depth in mm."""
     aoi = list(r.aoi_px) if r.aoi_px is not None else ["", "", "", ""]
     ends_px = [*r.line_px[0], *r.line_px[-1]] if len(r.line_px) else ["", "", "", ""]
     pts = r.surface_camera_m if r.surface_camera_m is not None and len(r.surface_camera_m) else r.line_camera_m
@@ -39,6 +41,7 @@ def csv_row(r: TrackResult) -> list:
 
 
 def write_png_atomic(path: Path, image_rgb: np.ndarray) -> None:
+    """Write ``image_rgb`` ((H, W, 3) uint8 RGB) as a PNG under a temporary name, then rename it to ``path``."""
     tmp = path.with_name(f".{path.name}.tmp.png")
     if not cv2.imwrite(str(tmp), cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR)):
         raise DeftrackError(f"{path}: could not write the image")
@@ -65,6 +68,8 @@ class TrackWriter:
         self.frames_written = 0
 
     def write(self, color_rgb: np.ndarray, result: TrackResult) -> None:
+        """Append ``result`` to the CSV and JSON lines and its annotated frame ((H, W, 3) uint8 RGB) to the
+        PNGs and the video."""
         self._csv.writerow(csv_row(result))
         self._csv_fh.flush()
         self._jsonl.write(json.dumps(result.to_json()) + "\n")
@@ -82,6 +87,7 @@ class TrackWriter:
         self.frames_written += 1
 
     def close(self) -> None:
+        """Close the files and rename the finished video into place."""
         self._csv_fh.close()
         self._jsonl.close()
         if self._video is not None:
