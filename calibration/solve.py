@@ -1,8 +1,14 @@
 """``deftrack-calibrate solve``: detect the board in every image, solve with every method, validate, pick.
 
-Rule for the best method: the lowest leave-one-out reprojection RMS, i.e. how well a solution computed
-without an image predicts where that image's corners are. It rewards accuracy on data the solution has
-not seen, so a method cannot win by fitting noise.
+Rule for the best method: the lowest leave-one-out score, i.e. how well a solution computed without an
+image predicts where that image's corners are, measured in the noise model's own units (the corner
+residuals whitened by the corner noise plus the robot's pose noise, see
+:func:`calibration.solvers.whitened_rms`; 1 means "as well as the noise allows"). It rewards accuracy on
+data the solution has not seen, so a method cannot win by fitting noise. The noise model is the one the
+joint refinement fitted on all images (the stated robot noise, raised where the data show more), the
+same for every method. Plain pixels would not do: when the robot's pose error dominates, it shifts the
+left-out image's corners as a whole by an amount no solution can predict, and that shift drowns the
+differences between the methods. Without leave-one-out the same score on all images decides.
 """
 
 from __future__ import annotations
@@ -34,7 +40,10 @@ from calibration.solvers import (
     Projector,
     pixel_sigma_from_pnp,
     refine,
+    refine_with_noise,
     solve_opencv,
+    uncertainty,
+    whitened_rms,
 )
 from deftrack.errors import CalibrationError
 from deftrack.transforms import rotation_angle_deg
@@ -81,13 +90,24 @@ class MethodResult:
     scatter_mm: float = float("nan")
     reprojection_rms_px: float = float("nan")
     loo_rms_px: float = float("nan")
+    #: RMS of the whitened residuals on all images, and left out one at a time (the selection rule).
+    score: float = float("nan")
+    loo_score: float = float("nan")
+    #: Standard error of X under the fitted noise model (refined only): RMS translation and rotation error.
+    std_translation_mm: float = float("nan")
+    std_rotation_deg: float = float("nan")
     error: str = ""
+    #: The noise model the joint refinement fitted (refined only).
+    noise: NoiseModel | None = None
 
     def summary(self) -> dict:
         return {
             "rotation_deg": _num(self.rotation_deg), "translation_mm": _num(self.translation_mm),
             "scatter_mm": _num(self.scatter_mm), "reprojection_rms_px": _num(self.reprojection_rms_px),
-            "loo_rms_px": _num(self.loo_rms_px), **({"error": self.error} if self.error else {}),
+            "loo_rms_px": _num(self.loo_rms_px), "score": _num(self.score), "loo_score": _num(self.loo_score),
+            **({"std_translation_mm": _num(self.std_translation_mm),
+                "std_rotation_deg": _num(self.std_rotation_deg)} if np.isfinite(self.std_translation_mm) else {}),
+            **({"error": self.error} if self.error else {}),
         }
 
 
@@ -129,6 +149,7 @@ class SolveReport:
             "scatter_mm": _num(b.scatter_mm),
             "reprojection_rms_px": _num(b.reprojection_rms_px),
             "loo_rms_px": _num(b.loo_rms_px),
+            "loo_score": _num(b.loo_score),
             "samples_used": len(self.samples_used),
             "samples_rejected": [{"sample": n, "reason": r} for n, r in self.samples_rejected],
             "warnings": list(self.warnings),
@@ -187,34 +208,41 @@ def _evaluate(name: str, X: np.ndarray, Y: np.ndarray, obs: list[Observation], p
     return MethodResult(name, X, Y, rot, trans, constant_scatter_mm(X, obs), overall_rms_px(X, Y, obs, project))
 
 
-def _leave_one_out(result: MethodResult, obs: list[Observation], ctx: _Context) -> float:
-    """RMS over images of the reprojection error of image i under the solution without image i."""
-    sq = []
+def _leave_one_out(result: MethodResult, obs: list[Observation], ctx: _Context) -> tuple[float, float]:
+    """(pixel RMS, whitened RMS) over images of image i's corner residuals under the solution without i."""
+    sq, wsq = [], []
     for i in range(len(obs)):
         rest = obs[:i] + obs[i + 1:]
         try:
             start = (result.X, result.Y)
             X, Y = _solve_method(result.name, rest, ctx, start)
         except CalibrationError:
-            return float("nan")
+            return float("nan"), float("nan")
         sq.append(per_sample_rms_px(X, Y, [obs[i]], ctx.project)[0] ** 2)
-    return float(np.sqrt(np.mean(sq)))
+        wsq.append(whitened_rms([obs[i]], X, Y, ctx.project, ctx.noise, ctx.setup)[0] ** 2)
+    return float(np.sqrt(np.mean(sq))), float(np.sqrt(np.mean(wsq)))
 
 
-def _context(setup: str, obs: list[Observation], project: Projector, options: SolveOptions) -> _Context:
+def _context(setup: str, obs: list[Observation], project: Projector, options: SolveOptions,
+             results: dict[str, MethodResult] | None = None) -> _Context:
+    """The noise model every method is scored with: the refinement's fitted one, else the stated one."""
+    fitted = (results or {}).get(REFINED)
+    if fitted is not None and fitted.noise is not None:
+        return _Context(setup, project, fitted.noise)
     noise = NoiseModel(pixel_sigma_from_pnp(obs, project), options.robot_sigma_mm / 1000.0, options.robot_sigma_deg)
     return _Context(setup, project, noise)
 
 
 def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Observation], project: Projector,
                       options: SolveOptions) -> None:
-    """Fill ``loo_rms_px`` of every successful method (needs more than the minimum sample count)."""
+    """Fill ``loo_rms_px`` and ``loo_score`` of every successful method (needs more than the minimum
+    sample count)."""
     if len(obs) <= MIN_SAMPLES:
         return
-    ctx = _context(setup, obs, project, options)
+    ctx = _context(setup, obs, project, options, results)
     for r in results.values():
         if not r.error:
-            r.loo_rms_px = _leave_one_out(r, obs, ctx)
+            r.loo_rms_px, r.loo_score = _leave_one_out(r, obs, ctx)
 
 
 def solve_observations(setup: str, obs: list[Observation], project: Projector,
@@ -239,24 +267,35 @@ def solve_observations(setup: str, obs: list[Observation], project: Projector,
         if ok:
             start = min(ok, key=lambda r: r.reprojection_rms_px)
             try:
-                X, Y = _solve_method(REFINED, obs, ctx, (start.X, start.Y))
+                X, Y, fitted = refine_with_noise(obs, start.X, start.Y, project, ctx.noise, setup)
                 results[REFINED] = _evaluate(REFINED, X, Y, obs, project)
+                results[REFINED].noise = fitted
+                results[REFINED].std_translation_mm, results[REFINED].std_rotation_deg = uncertainty(
+                    obs, X, Y, project, fitted, setup)
             except CalibrationError as exc:
                 results[REFINED] = MethodResult(REFINED, error=str(exc))
         else:
             results[REFINED] = MethodResult(REFINED, error=f"{REFINED}: no closed-form solution to start from")
+    scored = _context(setup, obs, project, options, results)
+    for r in results.values():
+        if not r.error:
+            r.score = float(np.sqrt(np.mean(whitened_rms(obs, r.X, r.Y, project, scored.noise, setup) ** 2)))
     if options.leave_one_out if leave_one_out is None else leave_one_out:
         add_leave_one_out(setup, results, obs, project, options)
     return results
 
 
 def pick_best(results: dict[str, MethodResult]) -> str:
-    """The method with the lowest leave-one-out RMS (reprojection RMS where no leave-one-out was run)."""
+    """The method with the lowest leave-one-out score (the score on all images where no leave-one-out was
+    run); see the module docstring for why the score, not plain pixels."""
     ok = [r for r in results.values() if not r.error and np.isfinite(r.reprojection_rms_px)]
     if not ok:
         reasons = "; ".join(r.error for r in results.values() if r.error) or "no method ran"
         raise CalibrationError(f"every solver failed: {reasons}")
-    return min(ok, key=lambda r: (r.loo_rms_px if np.isfinite(r.loo_rms_px) else np.inf, r.reprojection_rms_px)).name
+    def key(r: MethodResult) -> tuple[float, float, float]:
+        return (r.loo_score if np.isfinite(r.loo_score) else np.inf,
+                r.score if np.isfinite(r.score) else np.inf, r.reprojection_rms_px)
+    return min(ok, key=key).name
 
 
 def geometry_warnings(obs: list[Observation], options: SolveOptions) -> tuple[dict, list[str]]:
@@ -297,7 +336,11 @@ def solve_dataset(dataset: Dataset, options: SolveOptions | None = None) -> Solv
             )
         geo, warns = geometry_warnings(obs, options)
         results = solve_observations(dataset.setup, obs, project, options, leave_one_out=False)
-        best = results[pick_best(results)]
+        # Images that contradict the rest are found by plain pixels: they also inflate the fitted noise
+        # model the score relies on, so the score is only trusted once they are gone.
+        pick_best(results)
+        best = min((r for r in results.values() if not r.error and np.isfinite(r.reprojection_rms_px)),
+                   key=lambda r: r.reprojection_rms_px)
         rms = per_sample_rms_px(best.X, best.Y, obs, project)
         limit = max(options.outlier_min_px, options.outlier_factor * float(np.median(rms)))
         outliers = [i for i, e in enumerate(rms) if e > limit]

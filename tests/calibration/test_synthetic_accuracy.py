@@ -10,6 +10,7 @@ from calibration.detect import BoardDetector
 from calibration.model import predict_camera_board
 from calibration.sim_camera import BoardRenderer
 from calibration.solve import SolveOptions, detect_samples, solve_dataset
+from calibration.solvers import NoiseModel, pixel_sigma_from_pnp, uncertainty
 from calibration.synthetic import SyntheticSpec, default_board, default_intrinsics, make_synthetic_dataset
 from deftrack.frames import Intrinsics
 from deftrack.transforms import make_transform, rotvec_to_matrix, transform_error
@@ -33,11 +34,35 @@ def test_refined_within_half_mm_and_005_deg(synthetic_sets: dict, setup: str) ->
         assert not m.error
         assert transform_error(m.X, cell.X)[0] < 5e-3
         if setup == "eye_to_hand":
-            assert np.isfinite(m.loo_rms_px) and m.loo_rms_px >= report.best.loo_rms_px
+            assert np.isfinite(m.loo_score) and m.loo_score >= report.best.loo_score
     # The board's constant pose is recovered as well.
     Y_true = cell.T_flange_board if setup == "eye_to_hand" else cell.T_base_board
     assert transform_error(report.Y, Y_true)[0] < 1e-3
     assert report.best.scatter_mm < 1.0 and report.best.reprojection_rms_px < 0.5
+    # The robot is as noisy as stated here: the noise fit keeps the stated values (they are its floor).
+    noise = report.best.noise
+    assert noise.robot_sigma_m < 0.07e-3 and noise.robot_sigma_deg < 0.014, noise
+
+
+@pytest.mark.parametrize("setup", ["eye_to_hand", "eye_in_hand"])
+def test_refined_reaches_the_cramer_rao_bound(synthetic_sets: dict, setup: str) -> None:
+    """The refinement's stated uncertainty is the Cramer-Rao bound of these views (the Fisher information at
+    the true transforms), and its error is of that size: no unbiased estimator does better on average."""
+    folder, cell = synthetic_sets[setup]
+    ds = load_dataset(folder)
+    report = solve_dataset(ds, SolveOptions(leave_one_out=False))
+    det = BoardDetector(ds.board, ds.intrinsics)
+    _, obs, _ = detect_samples(ds, det, SolveOptions())
+    Y_true = cell.T_flange_board if setup == "eye_to_hand" else cell.T_base_board
+    noise = NoiseModel(pixel_sigma_from_pnp(obs, det.project), 0.05e-3, 0.01)
+    bound_mm, bound_deg = uncertainty(obs, cell.X, Y_true, det.project, noise, setup)
+    refined = report.methods["refined"]
+    assert 0.8 < refined.std_translation_mm / bound_mm < 1.25, (refined.std_translation_mm, bound_mm)
+    assert 0.8 < refined.std_rotation_deg / bound_deg < 1.25, (refined.std_rotation_deg, bound_deg)
+    # A 0.01 deg robot error per sample at a 0.4-0.5 m view sets a floor of about 0.1 mm on 20 samples.
+    assert 0.05 < bound_mm < 0.2 and 0.01 < bound_deg < 0.04
+    dt_m, dr_deg = transform_error(refined.X, cell.X)
+    assert dt_m * 1000.0 < 2.5 * bound_mm and dr_deg < 2.5 * bound_deg
 
 
 @pytest.mark.parametrize("setup,seed", [("eye_to_hand", 21), ("eye_in_hand", 22)])
