@@ -42,6 +42,9 @@ def test_partial_config_keeps_other_defaults():
         ({"safety": {"max_speed_mps": 3.0}}, "safety.max_speed_mps must be in (0, 1]"),
         ({"camera": {"filters": {"spatial": "yes"}}}, "camera.filters.spatial: expected true or false"),
         ({"robot": "ur"}, "robot: expected a mapping"),
+        ({"trajectory": {"cut_speed_mps": float("nan")}}, "trajectory.cut_speed_mps: expected a finite number"),
+        ({"safety": {"max_path_length_m": float("inf")}}, "safety.max_path_length_m: expected a finite number"),
+        ({"robot": {"tcp_offset": [0, 0, float("nan"), 0, 0, 0]}}, "robot.tcp_offset[2]: expected a finite number"),
     ],
 )
 def test_bad_values_name_the_key(data, message):
@@ -66,3 +69,10 @@ def test_file_errors(tmp_path):
     empty = tmp_path / "empty.yaml"
     empty.write_text("")
     assert load_config(empty) == Config()
+
+
+def test_binary_file_as_config_is_one_line_error(tmp_path):
+    binary = tmp_path / "picture.yaml"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR")
+    with pytest.raises(ConfigError, match=r"picture.yaml: not a text file \(expected a YAML config\)"):
+        load_config(binary)
