@@ -90,8 +90,12 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
     lo, hi = np.asarray(safety.workspace_min_m), np.asarray(safety.workspace_max_m)
     checks: list[Check] = []
 
+    # Every comparison below is written so that NaN fails it: NaN is neither inside a limit nor outside it.
     problems = []
     for i, p in enumerate(P):
+        if not np.all(np.isfinite(mats[i])):
+            problems.append(f"{_wp(i, names)}: pose is not finite (NaN or infinity)")
+            continue
         for k, axis in enumerate("xyz"):
             if p[k] < lo[k]:
                 problems.append(f"{_wp(i, names)}: {axis}={p[k]:.3f} m below the workspace minimum {lo[k]:.3f} m")
@@ -101,22 +105,23 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
                          f"all {len(P)} waypoints inside the box {lo.tolist()}..{hi.tolist()} m"))
 
     problems = [f"{_wp(i, names)}: z={p[2]:.3f} m below the table floor {safety.table_z_m:.3f} m"
-                for i, p in enumerate(P) if p[2] < safety.table_z_m]
+                for i, p in enumerate(P) if not p[2] >= safety.table_z_m]
     checks.append(_check("table", problems, f"lowest waypoint z={P[:, 2].min():.3f} m >= {safety.table_z_m:.3f} m"))
 
     problems = [f"{name} {getattr(traj_cfg, name):.3f} m/s > max_speed_mps {safety.max_speed_mps:.3f} m/s"
-                for name in ("cut_speed_mps", "approach_speed_mps") if getattr(traj_cfg, name) > safety.max_speed_mps]
+                for name in ("cut_speed_mps", "approach_speed_mps")
+                if not getattr(traj_cfg, name) <= safety.max_speed_mps]
     checks.append(_check("speed", problems, f"cut {traj_cfg.cut_speed_mps:.3f} m/s, approach "
                          f"{traj_cfg.approach_speed_mps:.3f} m/s <= {safety.max_speed_mps:.3f} m/s"))
 
     problems = ([f"accel_mps2 {traj_cfg.accel_mps2:.3f} m/s^2 > max_accel_mps2 {safety.max_accel_mps2:.3f} m/s^2"]
-                if traj_cfg.accel_mps2 > safety.max_accel_mps2 else [])
+                if not traj_cfg.accel_mps2 <= safety.max_accel_mps2 else [])
     checks.append(_check("acceleration", problems,
                          f"{traj_cfg.accel_mps2:.3f} m/s^2 <= {safety.max_accel_mps2:.3f} m/s^2"))
 
     length = traj.path_length_m
     problems = ([f"path length {length:.3f} m > max_path_length_m {safety.max_path_length_m:.3f} m"]
-                if length > safety.max_path_length_m else [])
+                if not length <= safety.max_path_length_m else [])
     checks.append(_check("path_length", problems, f"{length:.3f} m <= {safety.max_path_length_m:.3f} m"))
 
     joint_checks, joints = _joint_space_checks(mats, names, kin, safety, q_current)
@@ -125,7 +130,7 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
     T_now = kin.fk_tcp(q_current)
     dist = float(np.linalg.norm(mats[0][:3, 3] - T_now[:3, 3]))
     problems = ([f"{_wp(0, names)} is {dist:.3f} m from the current TCP, more than max_start_distance_m "
-                 f"{safety.max_start_distance_m:.3f} m"] if dist > safety.max_start_distance_m else [])
+                 f"{safety.max_start_distance_m:.3f} m"] if not dist <= safety.max_start_distance_m else [])
     checks.append(_check("start_distance", problems, f"{dist:.3f} m <= {safety.max_start_distance_m:.3f} m"))
 
     return SafetyReport(checks, joints)
@@ -143,6 +148,10 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
     n_samples = 0
     max_step = 0.0
     for i, T in enumerate(mats):
+        if not np.all(np.isfinite(T)):
+            reach.append(f"{_wp(i, names)}: out of reach (pose is not finite)")
+            joints.append(None)
+            continue
         seg = sample_line(T_prev, T, safety.segment_check_step_m)
         seg_len = seg[-1][0]
         q_wp = None

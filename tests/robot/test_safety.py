@@ -138,3 +138,16 @@ def test_all_failures_are_reported_together(kin, q0) -> None:
     assert [c.name for c in report.failures] == ["table", "speed", "path_length", "start_distance"]
     assert report.summary().count("FAIL") == 4
     assert not report.ok
+
+
+def test_nan_fails_the_checks_instead_of_slipping_through(kin, q0) -> None:
+    """NaN compares false against every limit; a NaN speed or waypoint must fail, not pass."""
+    cfg = dataclasses.replace(TrajectoryConfig(), cut_speed_mps=float("nan"))
+    report = check_trajectory(_line(), kin, SafetyConfig(), cfg, q0)
+    assert _detail(report, "speed") == "cut_speed_mps nan m/s > max_speed_mps 0.250 m/s"
+    traj = _line()
+    traj.poses[5][1][2, 3] = float("nan")
+    report = check_trajectory(traj, kin, SafetyConfig(), TrajectoryConfig(), q0)
+    assert not report.ok
+    assert "waypoint 5 (path): pose is not finite" in _detail(report, "workspace")
+    assert "waypoint 5 (path)" in _detail(report, "reach")
