@@ -99,10 +99,10 @@ def select_frame(source_spec: str, config: Config, frame: str | int = "last", re
                  ) -> tuple[RGBDFrame, TrackResult, str]:
     """Track the source up to the chosen frame (so temporal smoothing applies) and return that frame,
     its result and the source's name. A live camera averages ``guide.live_average_frames`` frames."""
-    from deftrack.sources import open_source
+    from deftrack.sources.factory import is_live_spec, open_source
     from deftrack.track import iter_tracked
 
-    live = source_spec == "realsense" or source_spec.startswith("realsense:")
+    live = is_live_spec(source_spec)
     chosen: tuple[RGBDFrame, TrackResult] | None = None
     with open_source(source_spec, config, reader=reader) as source:
         name = source.name or source_spec

@@ -47,6 +47,12 @@ def choose_reader(path: Path, reader: str = "auto") -> Literal["rosbags", "reals
     return "realsense" if is_sdk_layout(_bag_topics(path)) else "rosbags"
 
 
+def is_live_spec(spec: str) -> bool:
+    """Whether ``spec`` names a live camera (``realsense`` or ``realsense:SERIAL``) rather than a recording."""
+    spec = str(spec).strip()
+    return spec == "realsense" or spec.startswith("realsense:")
+
+
 def open_source(spec: str, config: Config, reader: str = "auto") -> RGBDSource:
     """An (unopened) source for ``spec``; use it as a context manager.
 
@@ -56,7 +62,7 @@ def open_source(spec: str, config: Config, reader: str = "auto") -> RGBDSource:
              ``rosbags`` or ``realsense``.
     """
     spec = str(spec).strip()
-    if spec == "realsense" or spec.startswith("realsense:"):
+    if is_live_spec(spec):
         from deftrack.sources.realsense_live import RealSenseLiveSource
 
         serial = spec.partition(":")[2].strip() or None
