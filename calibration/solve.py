@@ -22,7 +22,8 @@ import numpy as np
 
 from calibration.calib_file import TRANSFORM_KEY, HandEyeCalibration
 from calibration.dataset import Dataset, read_image_gray
-from calibration.detect import BoardDetector
+from calibration.detect import MIN_CORNERS as MIN_BOARD_CORNERS
+from calibration.detect import BoardDetector, BoardPose, Detection
 from calibration.metrics import (
     axxb_residuals,
     constant_scatter_mm,
@@ -58,6 +59,8 @@ MIN_SAMPLES = 3
 class SolveOptions:
     #: Images whose own PnP fit is worse than this are rejected (blur, a mis-detected corner).
     max_pnp_rms_px: float = 2.0
+    #: A corner this many times the image's corner noise off the image's own board fit is dropped.
+    corner_outlier_sigmas: float = 5.0
     #: After the solve, an image fitting worse than max(this, outlier_factor x median) is rejected.
     outlier_min_px: float = 3.0
     outlier_factor: float = 5.0
@@ -174,7 +177,9 @@ def detect_samples(dataset: Dataset, detector: BoardDetector, options: SolveOpti
         if det is None:
             rejected.append((s.name, why))
             continue
-        pose = detector.pose(det)
+        det, pose, dropped = drop_outlier_corners(detector, det, options)
+        if dropped:
+            log.info("sample %s: %d corner(s) off the board's fit dropped", s.name, dropped)
         if not pose.rms_px <= options.max_pnp_rms_px:
             rejected.append((s.name, f"board pose fit {pose.rms_px:.2f} px > {options.max_pnp_rms_px} px"))
             continue
@@ -185,6 +190,29 @@ def detect_samples(dataset: Dataset, detector: BoardDetector, options: SolveOpti
     for n, r in rejected:
         log.warning("sample %s rejected: %s", n, r)
     return names, obs, rejected
+
+
+def drop_outlier_corners(detector: BoardDetector, det: Detection, options: SolveOptions
+                         ) -> tuple[Detection, BoardPose, int]:
+    """(detection, its PnP pose, corners dropped): corners whose distance from the image's own board fit is
+    beyond ``options.corner_outlier_sigmas`` times the image's corner noise are removed one at a time, the
+    worst first, and the pose refitted. A corner that a line drawn over the image or a reflection has
+    moved is wrong in x and y together, so it goes as a whole; the joint refinement's robust loss then
+    only has to deal with what is left. The noise is estimated robustly from the median distance (for
+    Gaussian noise of sigma per axis the distance's median is 1.1774 sigma), floored at 0.1 px."""
+    pose = detector.pose(det)
+    dropped = 0
+    while len(det.ids) > MIN_BOARD_CORNERS and dropped < len(det.ids) // 4 and np.all(np.isfinite(pose.T_camera_board)):
+        e = np.linalg.norm(detector.project(pose.T_camera_board, det.points_board_m) - det.points_px, axis=1)
+        sigma = max(float(np.median(e)) / 1.1774, 0.1)
+        worst = int(np.argmax(e))
+        if e[worst] <= options.corner_outlier_sigmas * sigma:
+            break
+        keep = np.arange(len(e)) != worst
+        det = Detection(det.ids[keep], det.points_px[keep], det.points_board_m[keep])
+        pose = detector.pose(det)
+        dropped += 1
+    return det, pose, dropped
 
 
 @dataclass

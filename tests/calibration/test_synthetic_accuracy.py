@@ -126,3 +126,33 @@ def test_chessboard_target(tmp_path) -> None:
     assert all("no chessboard found" in r for _, r in report.samples_rejected)
     dt_m, dr_deg = transform_error(report.X, cell.X)
     assert dt_m < 0.5e-3 and dr_deg < 0.05
+
+
+def test_axes_drawn_onto_the_images_do_not_pull_the_solution(tmp_path) -> None:
+    """Coordinate axes drawn over every image (as pose visualisers do) hide some markers and move the
+    corners they cross: the moved corners are dropped per corner, the rest stay, the result holds."""
+    import cv2
+
+    from deftrack.transforms import matrix_to_rotvec
+
+    cell = make_synthetic_dataset(tmp_path, SyntheticSpec(setup="eye_in_hand", seed=11, samples=12))
+    ds = load_dataset(tmp_path)
+    det = BoardDetector(ds.board, ds.intrinsics)
+    for s in ds.samples:
+        gray = cv2.imread(str(s.image_path), cv2.IMREAD_GRAYSCALE)
+        d, _ = det.detect(gray)
+        T = det.pose(d).T_camera_board
+        centre = T[:3, :3] @ ds.board.center_board_m + T[:3, 3]
+        img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+        cv2.drawFrameAxes(img, det.K, det.dist, matrix_to_rotvec(T[:3, :3]), centre, 0.1, 2)
+        cv2.imwrite(str(s.image_path), img)
+    _, obs, rejected = detect_samples(ds, det, SolveOptions())
+    assert len(obs) == 12 and not rejected
+    worst_px = 0.0
+    for o in obs:
+        truth = det.project(predict_camera_board(cell.X, o.G, cell.T_base_board), o.points_board_m)
+        worst_px = max(worst_px, float(np.max(np.linalg.norm(truth - o.points_px, axis=1))))
+    assert worst_px < 1.2, worst_px
+    report = solve_dataset(ds, SolveOptions(leave_one_out=False))
+    dt_m, dr_deg = transform_error(report.X, cell.X)
+    assert report.method == "refined" and dt_m < 0.5e-3 and dr_deg < 0.05, (dt_m, dr_deg)
