@@ -240,6 +240,10 @@ def run_guide(
     except DeftrackError as exc:
         run.outcome, run.message = "error", str(exc)
         raise
+    except KeyboardInterrupt:
+        if run.outcome != "interrupted":
+            run.outcome, run.message = "interrupted", "interrupted (Ctrl-C) before any motion"
+        raise
     finally:
         run.record_path = str(write_run_record(record_dir, run, config, calib, calibration_path))
 

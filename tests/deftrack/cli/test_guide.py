@@ -324,3 +324,17 @@ def test_negative_frame_index_is_a_usage_error(make_recording, make_calibration,
                               "--runs-dir", tmp_path], capsys)
     assert code == 2 and out == ""
     assert "--frame: expected a frame index (0, 1, ...) or 'last', got '-1'" in err
+
+
+def test_ctrl_c_before_any_motion_is_recorded(make_recording, make_calibration, tmp_path):
+    rec, truth = make_recording(SLANTED, n_frames=1)
+
+    def interrupted_while_connecting(cfg, backend=None, host=None):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_guide(str(rec), Config(), make_calibration(truth.T_base_camera), execute=True, runs_dir=tmp_path,
+                  robot_factory=interrupted_while_connecting)
+    (record,) = [json.loads(p.read_text()) for p in tmp_path.glob("*.json")]
+    assert record["outcome"] == "interrupted" and record["executed"] is False
+    assert record["message"] == "interrupted (Ctrl-C) before any motion"
