@@ -37,7 +37,11 @@ def paper_line(depth: np.ndarray, aoi_mask: np.ndarray, bandwidth_px: int) -> Pa
         return None
     cols = d[rows].argmax(axis=1)
     hist = np.bincount(cols, minlength=d.shape[1])
-    window = np.convolve(hist, np.ones(2 * bandwidth_px + 1, dtype=np.int64), mode="same")
+    # window[c] = maxima in columns c - bandwidth .. c + bandwidth (a running sum; np.convolve's "same"
+    # mode would misalign it when the window is wider than the AOI).
+    csum = np.concatenate([[0], np.cumsum(hist)])
+    c = np.arange(d.shape[1])
+    window = csum[np.minimum(c + bandwidth_px + 1, d.shape[1])] - csum[np.maximum(c - bandwidth_px, 0)]
     unique = np.flatnonzero(hist)
     best = int(unique[np.argmax(window[unique])])
     return PaperLine(rows, cols, best, int(window[best]))

@@ -63,6 +63,17 @@ def test_paper_vectorised_equals_reference_on_random_depth(seed: int) -> None:
     assert (fast.column, fast.support) == (ref.column, ref.support)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_paper_vectorised_equals_reference_when_the_bandwidth_exceeds_a_narrow_aoi(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    depth = rng.integers(0, 1000, size=(12, 9)).astype(np.uint16)
+    mask = rng.random((12, 9)) > 0.3
+    bw = int(rng.integers(5, 30))  # 2 * bw + 1 > 9 columns
+    fast = paper_line(depth, mask, bw)
+    ref = paper_line_reference(depth.tolist(), mask.tolist(), bw)
+    assert (fast.column, fast.support) == (ref.column, ref.support)
+
+
 @pytest.mark.parametrize("angle_deg", [-30.0, -15.0, 15.0, 30.0])
 def test_surface_mode_finds_slanted_grooves(angle_deg: float) -> None:
     r = render(SceneSpec(groove_angle_deg=angle_deg, groove_offset_m=0.005, seed=11))
