@@ -108,6 +108,16 @@ def quat_xyzw_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
     ])
 
 
+def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation matrix -> unit quaternion (x, y, z, w) with w >= 0 (the inverse of
+    :func:`quat_xyzw_to_matrix`)."""
+    rotvec = matrix_to_rotvec(R)
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-12:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    return np.concatenate([rotvec / angle * np.sin(angle / 2.0), [np.cos(angle / 2.0)]])
+
+
 def rotation_angle_deg(R: np.ndarray) -> float:
     """Angle of a (3, 3) rotation in degrees (e.g. of ``R_a.T @ R_b`` to compare two rotations)."""
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))

@@ -21,7 +21,7 @@ import numpy as np
 from deftrack.frames import Intrinsics, RGBDFrame
 from deftrack.sources.ros_images import DISTORTION_TO_ROS
 from deftrack.sources.rosbag_source import ROS_DEPTH_SCALE_M
-from deftrack.transforms import check_transform, matrix_to_rotvec
+from deftrack.transforms import check_transform, matrix_to_quat_xyzw
 
 
 @dataclass(frozen=True)
@@ -54,14 +54,6 @@ class DepthCamera:
 
     intrinsics: Intrinsics
     T_color_depth: np.ndarray
-
-
-def _rotvec_to_quat_xyzw(rotvec: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(rotvec))
-    if angle < 1e-12:
-        return np.array([0.0, 0.0, 0.0, 1.0])
-    axis = np.asarray(rotvec) / angle
-    return np.concatenate([axis * np.sin(angle / 2.0), [np.cos(angle / 2.0)]])
 
 
 class _Messages:
@@ -111,7 +103,7 @@ class _Messages:
         """TFMessage with ``T_parent_child`` for each child frame."""
         out = []
         for child, T in children.items():
-            q = _rotvec_to_quat_xyzw(matrix_to_rotvec(T[:3, :3]))
+            q = matrix_to_quat_xyzw(T[:3, :3])
             tf = self.T["geometry_msgs/msg/Transform"](
                 translation=self.T["geometry_msgs/msg/Vector3"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
                 rotation=self.T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),

@@ -45,6 +45,14 @@ def test_quaternion_xyzw():
     # 90 deg about z: (x, y, z, w) = (0, 0, sin 45, cos 45)
     R = tf.quat_xyzw_to_matrix([0, 0, np.sqrt(0.5), np.sqrt(0.5)])
     np.testing.assert_allclose(R @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(tf.matrix_to_quat_xyzw(R), [0, 0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
+    np.testing.assert_allclose(tf.matrix_to_quat_xyzw(np.eye(3)), [0, 0, 0, 1])
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        R = tf.rotvec_to_matrix(rng.normal(size=3))
+        q = tf.matrix_to_quat_xyzw(R)
+        assert q[3] >= 0 and np.linalg.norm(q) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(tf.quat_xyzw_to_matrix(q), R, atol=1e-9)
 
 
 @pytest.mark.parametrize(
