@@ -118,6 +118,15 @@ def _num(v: float) -> float | None:
     return None if not np.isfinite(v) else round(float(v), 6)
 
 
+def _noise_dict(refined: MethodResult | None) -> dict | None:
+    """The noise model the refinement fitted (robot noise per axis at the flange, corner noise per axis)."""
+    if refined is None or refined.noise is None:
+        return None
+    n = refined.noise
+    return {"pixel_sigma_px": _num(n.pixel_sigma_px), "robot_sigma_mm": _num(n.robot_sigma_m * 1000.0),
+            "robot_sigma_deg": _num(n.robot_sigma_deg)}
+
+
 @dataclass
 class SolveReport:
     setup: str
@@ -153,6 +162,10 @@ class SolveReport:
             "reprojection_rms_px": _num(b.reprojection_rms_px),
             "loo_rms_px": _num(b.loo_rms_px),
             "loo_score": _num(b.loo_score),
+            "std_translation_mm": _num(self.methods[REFINED].std_translation_mm) if REFINED in self.methods
+            else None,
+            "std_rotation_deg": _num(self.methods[REFINED].std_rotation_deg) if REFINED in self.methods else None,
+            "noise": _noise_dict(self.methods.get(REFINED)),
             "samples_used": len(self.samples_used),
             "samples_rejected": [{"sample": n, "reason": r} for n, r in self.samples_rejected],
             "warnings": list(self.warnings),
@@ -413,8 +426,9 @@ def report_to_calibration(report: SolveReport, dataset: Dataset) -> HandEyeCalib
         "residuals": {
             "rotation_deg": _num(b.rotation_deg), "translation_mm": _num(b.translation_mm),
             "scatter_mm": _num(b.scatter_mm), "reprojection_rms_px": _num(b.reprojection_rms_px),
-            "loo_rms_px": _num(b.loo_rms_px),
+            "loo_rms_px": _num(b.loo_rms_px), "loo_score": _num(b.loo_score),
         },
+        "noise": _noise_dict(report.methods.get(REFINED)),
         "sample_count": len(report.samples_used),
         "samples_rejected": len(report.samples_rejected),
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),

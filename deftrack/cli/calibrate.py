@@ -57,8 +57,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="calibration file to write")
     s.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     s.add_argument("--methods", default=None, help="comma-separated subset of the methods")
-    s.add_argument("--robot-sigma-mm", type=float, default=0.05, help="robot pose noise per axis (mm)")
-    s.add_argument("--robot-sigma-deg", type=float, default=0.01, help="robot rotation noise per axis (deg)")
+    s.add_argument("--robot-sigma-mm", type=float, default=0.05,
+                   help="robot pose noise per axis (mm); a floor, raised where the data show more")
+    s.add_argument("--robot-sigma-deg", type=float, default=0.01,
+                   help="robot rotation noise per axis (deg); a floor, raised where the data show more")
     s.add_argument("--no-loo", action="store_true", help="skip the leave-one-out validation")
 
     k = sub.add_parser("check", help="verify a calibration against a fresh dataset")
@@ -80,15 +82,24 @@ def print_solve_table(report: object) -> None:
     print(f"setup {report.setup}: {len(report.samples_used)} samples used, {len(report.samples_rejected)} rejected")
     for name, reason in report.samples_rejected:
         print(f"  rejected {name}: {reason}")
-    print(f"{'method':<12}{'rot_deg':>9}{'trans_mm':>10}{'scatter_mm':>12}{'reproj_px':>11}{'loo_px':>9}")
+    print(f"{'method':<12}{'rot_deg':>9}{'trans_mm':>10}{'scatter_mm':>12}{'reproj_px':>11}{'loo_px':>9}"
+          f"{'score':>8}{'loo_score':>10}")
     for name, m in report.methods.items():
         if m.error:
             print(f"{name:<12}  failed: {m.error}")
             continue
         mark = " *" if name == report.method else ""
         print(f"{name:<12}{_fmt(m.rotation_deg):>9}{_fmt(m.translation_mm):>10}{_fmt(m.scatter_mm):>12}"
-              f"{_fmt(m.reprojection_rms_px):>11}{_fmt(m.loo_rms_px):>9}{mark}")
-    print(f"chosen: {report.method} (lowest leave-one-out reprojection RMS)")
+              f"{_fmt(m.reprojection_rms_px):>11}{_fmt(m.loo_rms_px):>9}{_fmt(m.score):>8}"
+              f"{_fmt(m.loo_score):>10}{mark}")
+    rule = "leave-one-out score" if np.isfinite(report.best.loo_score) else "score"
+    print(f"chosen: {report.method} (lowest {rule}: corner residuals in units of the fitted noise)")
+    refined = report.methods.get("refined")
+    if refined is not None and refined.noise is not None:
+        print(f"robot noise fitted: {refined.noise.robot_sigma_m * 1000.0:.3f} mm, "
+              f"{refined.noise.robot_sigma_deg:.3f} deg per axis; corners {refined.noise.pixel_sigma_px:.2f} px")
+        print(f"refined standard error: {_fmt(refined.std_translation_mm)} mm, "
+              f"{_fmt(refined.std_rotation_deg, '.4f')} deg")
     for w in report.warnings:
         print(f"warning: {w}")
     print(f"{report.key}:")
