@@ -74,7 +74,7 @@ class SolveOptions:
     warn_min_rotation_deg: float = 15.0
     warn_axis_spread: float = 0.2
     min_rotation_deg: float = 2.0
-    #: The robot's reported-pose noise per axis at the flange, weighed by the joint refinement.
+    #: The robot's reported-pose noise per axis at the reported TCP, weighed by the joint refinement.
     robot_sigma_mm: float = 0.05
     robot_sigma_deg: float = 0.01
     leave_one_out: bool = True
@@ -119,7 +119,7 @@ def _num(v: float) -> float | None:
 
 
 def _noise_dict(refined: MethodResult | None) -> dict | None:
-    """The noise model the refinement fitted (robot noise per axis at the flange, corner noise per axis)."""
+    """The noise model the refinement fitted (robot noise per axis at the reported TCP, corner noise per axis)."""
     if refined is None or refined.noise is None:
         return None
     n = refined.noise
@@ -199,7 +199,7 @@ def detect_samples(dataset: Dataset, detector: BoardDetector, options: SolveOpti
         kept_poses.append((s.name, T_base_flange))
         names.append(s.name)
         obs.append(Observation(robot_motion(dataset.setup, T_base_flange), pose.T_camera_board,
-                               det.points_board_m, det.points_px))
+                               det.points_board_m, det.points_px, dataset.T_flange_tcp))
     for n, r in rejected:
         log.warning("sample %s rejected: %s", n, r)
     return names, obs, rejected

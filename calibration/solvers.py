@@ -4,7 +4,7 @@ refinement of X and Y by reprojection error over every image (see :mod:`calibrat
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -28,12 +28,14 @@ REFINED = "refined"
 @dataclass
 class Observation:
     """What one sample contributes: robot motion ``G`` (4, 4), PnP ``C`` = T_camera_board (4, 4), and the
-    detected corners (``points_board_m`` (N, 3), ``points_px`` (N, 2))."""
+    detected corners (``points_board_m`` (N, 3), ``points_px`` (N, 2)). ``T_flange_tcp`` (4, 4) is the TCP
+    the robot reported its pose at: the pose noise is modelled there, where the controller states it."""
 
     G: np.ndarray
     C: np.ndarray
     points_board_m: np.ndarray
     points_px: np.ndarray
+    T_flange_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
 #: project(T_camera_board, points_board_m (N, 3)) -> (N, 2) pixels.
@@ -93,7 +95,7 @@ class NoiseModel:
     """The measurement noise the refinement weighs residuals by.
 
     pixel_sigma_px : corner detection noise per image coordinate (px); estimated from the PnP fits.
-    robot_sigma_m, robot_sigma_deg : the robot's reported-pose noise per axis (m, deg), at the flange.
+    robot_sigma_m, robot_sigma_deg : the robot's reported-pose noise per axis (m, deg), at the reported TCP.
     """
 
     pixel_sigma_px: float = 0.2
@@ -116,9 +118,10 @@ def refine(obs: list[Observation], X0: np.ndarray, Y0: np.ndarray, project: Proj
            f_scale: float = 3.0, adapt_robot_noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Jointly refine X and Y by maximum likelihood over every detected corner of every image.
 
-    The reported robot poses are not taken as exact: a flange-pose error (``noise.robot_sigma_*``) moves all
-    corners of an image together, so each image's residuals get the covariance
-    ``pixel_sigma^2 I + J S J^T`` (J: corner motion per flange-pose error at the current solution, S: the
+    The reported robot poses are not taken as exact: an error of the reported TCP pose
+    (``noise.robot_sigma_*``) moves all corners of an image together, so each image's residuals get the
+    covariance
+    ``pixel_sigma^2 I + J S J^T`` (J: corner motion per TCP-pose error at the current solution, S: the
     robot's pose covariance), which is the robot error marginalised out. To first order this is the full
     bundle adjustment that estimates a small pose correction per sample with a Gaussian prior of the
     robot's noise, with 12 unknowns instead of 12 + 6 n. Residuals are whitened with it and pass a robust
@@ -198,9 +201,13 @@ def _fit_robot_var(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project
 
 def _corner_jacobian(o: Observation, X_inv: np.ndarray, Y: np.ndarray, project: Projector, setup: str
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """((2N, 6) corner motion per flange-pose error (rotation vector, translation), (2N,) predicted corners)."""
+    """((2N, 6) corner motion per reported-pose error (rotation vector, translation, in the TCP frame),
+    (2N,) predicted corners)."""
+    T_tcp_flange = invert(o.T_flange_tcp)
+
     def corners(delta: np.ndarray) -> np.ndarray:
-        E = _compose(np.eye(4), delta)
+        # An error E of the reported TCP pose moves the flange by T_flange_tcp E T_tcp_flange.
+        E = o.T_flange_tcp @ _compose(np.eye(4), delta) @ T_tcp_flange
         G = o.G @ E if setup == "eye_to_hand" else invert(E) @ o.G
         return project(X_inv @ G @ Y, o.points_board_m).ravel()
 
@@ -210,7 +217,7 @@ def _corner_jacobian(o: Observation, X_inv: np.ndarray, Y: np.ndarray, project: 
 
 
 def _robot_var(noise: NoiseModel) -> np.ndarray:
-    """(6,) variances of the flange-pose error: rotation (rad^2) then translation (m^2)."""
+    """(6,) variances of the reported TCP pose error: rotation (rad^2) then translation (m^2)."""
     return np.r_[np.full(3, np.radians(max(noise.robot_sigma_deg, 1e-6))),
                  np.full(3, max(noise.robot_sigma_m, 1e-9))] ** 2
 
