@@ -5,6 +5,11 @@ of the solved transform, medians over seeds, for both set-ups.
 
 Data: rendered views of the 10 x 7 ChArUco board (640 x 480, image noise putting corners about 0.2 px
 RMS off), robot poses with 0.05 mm / 0.01 deg noise per axis.
+
+The ``cramer-rao`` row is the RMS error length no unbiased estimator can beat on those views (the inverse
+Fisher information of the joint model at the true transforms, see ``calibration.solvers.uncertainty``).
+How far the refinement can lead the closed forms is set by how far they sit above it: at this noise the
+robot's 0.01 deg per sample, seen 0.35-0.55 m away, dominates, and the bound is about 0.1 mm.
 """
 
 from __future__ import annotations
