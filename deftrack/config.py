@@ -18,6 +18,20 @@ from deftrack.tracker.config import DetectionConfig, TrackerConfig
 from robot.config import RobotConfig, SafetyConfig, TrajectoryConfig
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A safe YAML loader that refuses a key given twice in one mapping (YAML would keep the last one
+    silently, so an edited limit could be overridden further down the file)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise ConfigError(f"line {key_node.start_mark.line + 1}: key {key!r} is given twice")
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 @dataclass
 class GuideConfig:
     calibration: str = ""
@@ -62,7 +76,9 @@ def load_config(path: str | Path | None) -> Config:
     if not p.is_file():
         raise ConfigError(f"{p}: config file not found")
     try:
-        data = yaml.safe_load(p.read_text())
+        data = yaml.load(p.read_text(), Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{p}: not a text file (expected a YAML config)") from None
     except OSError as exc:

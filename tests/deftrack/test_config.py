@@ -76,3 +76,14 @@ def test_binary_file_as_config_is_one_line_error(tmp_path):
     binary.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR")
     with pytest.raises(ConfigError, match=r"picture.yaml: not a text file \(expected a YAML config\)"):
         load_config(binary)
+
+
+def test_a_key_given_twice_is_an_error(tmp_path):
+    twice = tmp_path / "twice.yaml"
+    twice.write_text("safety:\n  max_speed_mps: 0.1\ntracker:\n  mode: paper\nsafety:\n  table_z_m: 0.0\n")
+    with pytest.raises(ConfigError, match=r"twice.yaml: line 5: key 'safety' is given twice"):
+        load_config(twice)
+    inner = tmp_path / "inner.yaml"
+    inner.write_text("safety:\n  max_speed_mps: 0.1\n  max_speed_mps: 0.9\n")
+    with pytest.raises(ConfigError, match=r"inner.yaml: line 3: key 'max_speed_mps' is given twice"):
+        load_config(inner)
