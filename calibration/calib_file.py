@@ -51,6 +51,8 @@ class HandEyeCalibration:
 def load_calibration(path: str | Path) -> HandEyeCalibration:
     """Read and validate a calibration file; every problem is one :class:`CalibrationError` line."""
     p = Path(path)
+    if p.is_dir():
+        raise CalibrationError(f"{p}: is a folder, expected a calibration file (YAML)")
     if not p.is_file():
         raise CalibrationError(f"{p}: calibration file not found")
     raw = p.read_bytes()
@@ -79,4 +81,22 @@ def save_calibration(path: str | Path, calib: HandEyeCalibration) -> None:
     T = check_transform(calib.T, calib.key)
     doc = {"setup": calib.setup, calib.key: [[float(v) for v in row] for row in T]}
     doc.update(calib.metadata)
-    write_atomic(path, yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+    if Path(path).is_dir():
+        raise CalibrationError(f"{path}: is a folder, expected the path of the calibration file to write")
+    try:
+        write_atomic(path, yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot write the calibration file ({exc.strerror})") from None
+
+
+def check_output_path(path: str | Path) -> None:
+    """Fail early (before a long solve) when the calibration file cannot be written at ``path``."""
+    from deftrack.atomic import check_writable_dir
+
+    p = Path(path)
+    if p.is_dir():
+        raise CalibrationError(f"{p}: is a folder, expected the path of the calibration file to write")
+    try:
+        check_writable_dir(p.parent if str(p.parent) else ".")
+    except OSError as exc:
+        raise CalibrationError(f"{p}: cannot write the calibration file there ({exc.strerror})") from None

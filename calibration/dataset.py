@@ -119,7 +119,13 @@ class DatasetWriter:
         if setup not in SETUPS:
             raise CalibrationError(f"setup: expected 'eye_to_hand' or 'eye_in_hand', got {setup!r}")
         self.root = Path(folder)
-        self.root.mkdir(parents=True, exist_ok=True)
+        if (self.root / "samples.yaml").exists():
+            raise CalibrationError(f"{self.root}: holds a dataset already (samples.yaml); choose another --out "
+                                   "folder or remove that one")
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CalibrationError(f"{self.root}: cannot create the dataset folder ({exc.strerror})") from None
         self.setup = setup
         self.T_flange_tcp = np.eye(4) if T_flange_tcp is None else np.asarray(T_flange_tcp, dtype=float)
         self.entries: list[dict] = []

@@ -16,11 +16,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import sys
 
 import numpy as np
 
-from deftrack.errors import DeftrackError
+from deftrack.cli.common import EXIT_FAILED, EXIT_OK, run_cli, setup_logging
 
 PROG = "deftrack-calibrate"
 
@@ -108,10 +107,11 @@ def print_solve_table(report: object) -> None:
 
 
 def run_solve(args: argparse.Namespace) -> int:
-    from calibration.calib_file import save_calibration
+    from calibration.calib_file import check_output_path, save_calibration
     from calibration.dataset import load_dataset
     from calibration.solve import ALL_METHODS, SolveOptions, report_to_calibration, solve_dataset
 
+    check_output_path(args.out)
     methods = ALL_METHODS if not args.methods else tuple(m.strip() for m in args.methods.split(","))
     options = SolveOptions(methods=methods, robot_sigma_mm=args.robot_sigma_mm,
                            robot_sigma_deg=args.robot_sigma_deg, leave_one_out=not args.no_loo)
@@ -143,7 +143,8 @@ def run_check(args: argparse.Namespace) -> int:
               + (f", fresh solve differs by {report.moved_mm:.2f} mm / {report.moved_deg:.3f} deg"
                  if report.moved_mm is not None else ""))
         print("recalibrate: " + ("; ".join(report.reasons) if report.recalibrate else "no, the calibration holds"))
-    return 0
+    # A script can tell from the exit code alone whether the camera must be recalibrated.
+    return EXIT_FAILED if report.recalibrate else EXIT_OK
 
 
 def run_capture(args: argparse.Namespace) -> int:
@@ -160,13 +161,7 @@ def run_capture(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
-                        format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return {"solve": run_solve, "check": run_check, "capture": run_capture}[args.command](args)
-    except DeftrackError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: error: interrupted", file=sys.stderr)
-        return 130
+    # Capture reports each sample as it goes, so INFO is shown by default.
+    setup_logging(2 if args.verbose else 1)
+    commands = {"solve": run_solve, "check": run_check, "capture": run_capture}
+    return run_cli(PROG, lambda: commands[args.command](args))

@@ -74,7 +74,6 @@ def test_unreachable_poses_are_skipped_and_lost_views_dropped(tmp_path) -> None:
 
 
 def test_capture_through_the_ur_emulator(tmp_path) -> None:
-    pytest.importorskip("rtde_control")
     from robot.emulator.process import EmulatorProcess
 
     host = "127.0.0.47"

@@ -90,7 +90,7 @@ def test_check_holds_and_detects_a_bumped_camera(small_set, tmp_path, capsys) ->
     calib.T = calib.T @ make_transform(rotvec_to_matrix(np.radians([1.0, 0.0, 0.0])), [0.005, 0.0, 0.0])
     bumped = tmp_path / "bumped.yaml"
     save_calibration(bumped, calib)
-    assert main(["check", str(fresh), "--calibration", str(bumped), "--json"]) == 0
+    assert main(["check", str(fresh), "--calibration", str(bumped), "--json"]) == 1  # 1: recalibrate
     bad = json.loads(capsys.readouterr().out)
     assert bad["recalibrate"] is True and bad["reasons"]
     assert 4.0 < bad["moved_mm"] < 6.0 and 0.9 < bad["moved_deg"] < 1.1
@@ -225,3 +225,18 @@ def test_weak_geometry_warnings() -> None:
 def test_unknown_method_is_named(small_set, tmp_path, capsys) -> None:
     assert main(["solve", str(small_set[0]), "--out", str(tmp_path / "c.yaml"), "--methods", "tsai,magic"]) == 2
     assert "unknown method(s) magic" in _one_error_line(capsys)
+
+
+def test_outputs_that_cannot_be_written_fail_before_the_work(small_set, tmp_path, capsys) -> None:
+    """A folder given as --out, an existing dataset, or an unreachable path: one line, exit 2, nothing done."""
+    small_set = small_set[0]
+    for argv, message in [
+        (["solve", str(small_set), "--out", str(tmp_path)], "is a folder, expected the path of the calibration file"),
+        (["solve", str(small_set), "--out", "/proc/nope/cal.yaml"], "cannot write the calibration file there"),
+        (["capture", "--robot", "sim", "--camera", "sim", "--out", str(small_set)], "holds a dataset already"),
+        (["capture", "--robot", "sim", "--camera", "sim", "--out", "/proc/nope"], "cannot create the dataset folder"),
+        (["check", str(small_set), "--calibration", str(tmp_path)], "is a folder, expected a calibration file"),
+    ]:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and err.strip().count("\n") == 0, err
