@@ -126,15 +126,11 @@ def select_frame(source_spec: str, config: Config, frame: str | int = "last", re
 
 
 def line_in_base(result: TrackResult, T_base_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 3) the deformation line on the object's surface and (N, 3) unit normals out of the object,
-    both in the base frame. In ``paper`` mode there is no fitted surface: the measured line and the
-    direction back to the camera stand in for them."""
-    if result.surface_camera_m is not None and result.normal_camera is not None:
-        pts_c, nrm_c = result.surface_camera_m, result.normal_camera
-    else:
-        pts_c = result.line_camera_m
-        nrm_c = -pts_c / np.linalg.norm(pts_c, axis=1, keepdims=True)
-    return apply(T_base_camera, pts_c), nrm_c @ T_base_camera[:3, :3].T
+    """(N, 3) the deformation line on the object's fitted surface and (N, 3) unit normals out of the
+    object, both in the base frame, metres (``surface`` mode results only)."""
+    if result.surface_camera_m is None or result.normal_camera is None:
+        raise DeftrackError(f"frame {result.frame}: the tracker result has no fitted surface to place the tool on")
+    return apply(T_base_camera, result.surface_camera_m), result.normal_camera @ T_base_camera[:3, :3].T
 
 
 def plan_and_check(run: GuideRun, config: Config, q_current: np.ndarray, T_flange_tcp: np.ndarray) -> None:
@@ -175,6 +171,10 @@ def run_guide(
     from calibration.calib_file import load_calibration
     from robot.factory import make_robot, tcp_transform
 
+    if config.tracker.mode != "surface":
+        # Cut depth and tool direction are measured from the object's surface, which only surface mode fits.
+        raise DeftrackError(f"tracker.mode: deftrack-guide needs 'surface', got {config.tracker.mode!r} "
+                            "(the paper's method fits no surface to place the tool on; use it with deftrack-track)")
     task = task or config.trajectory.task
     run = GuideRun(source=source_spec, task=task)
     calib = load_calibration(calibration_path)

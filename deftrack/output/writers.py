@@ -53,6 +53,10 @@ class TrackWriter:
 
     def __init__(self, out_dir: str | Path, fps: float = 15.0, pngs: bool = True, video: bool = True):
         self.out_dir = Path(out_dir)
+        if (self.out_dir / "tracks.csv").exists():
+            # Overwriting would mix this run's frames with an earlier run's, and lose that run.
+            raise DeftrackError(f"{self.out_dir}: holds an earlier run's output (tracks.csv); choose another --out "
+                                "folder or remove that one")
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "frames").mkdir(exist_ok=True)

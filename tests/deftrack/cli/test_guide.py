@@ -338,3 +338,13 @@ def test_ctrl_c_before_any_motion_is_recorded(make_recording, make_calibration, 
     (record,) = [json.loads(p.read_text()) for p in tmp_path.glob("*.json")]
     assert record["outcome"] == "interrupted" and record["executed"] is False
     assert record["message"] == "interrupted (Ctrl-C) before any motion"
+
+
+def test_paper_mode_cannot_guide(make_recording, make_calibration, tmp_path, capsys):
+    """The paper's method fits no surface, so cut depth and tool direction would be guesses: refused."""
+    rec, truth = make_recording(SLANTED, n_frames=1)
+    cfg = tmp_path / "paper.yaml"
+    cfg.write_text("tracker:\n  mode: paper\n")
+    code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--config", cfg,
+                              "--execute", "--runs-dir", tmp_path], capsys)
+    assert code == 2 and "tracker.mode: deftrack-guide needs 'surface'" in err

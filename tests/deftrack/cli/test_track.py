@@ -126,3 +126,13 @@ def test_max_frames_stops_an_sdk_recording_early(capsys):
             main(["demo", "--max-frames", bad])
         assert exc.value.code == 2
         assert f"--max-frames: expected a whole number >= 1, got '{bad}'" in capsys.readouterr().err
+
+
+def test_out_dir_with_an_earlier_run_is_refused(make_recording, tmp_path, capsys):
+    rec, _ = make_recording(SLANTED, n_frames=1)
+    out_dir = tmp_path / "out"
+    assert run_cli([rec, "--out", out_dir], capsys)[0] == 0
+    before = (out_dir / "tracks.csv").read_bytes()
+    code, out, err = run_cli([rec, "--out", out_dir], capsys)
+    assert code == 2 and "holds an earlier run's output" in err
+    assert (out_dir / "tracks.csv").read_bytes() == before
