@@ -161,8 +161,12 @@ def run_guide(
     reader: str = "auto",
     runs_dir: str | Path | None = None,
     robot_factory=None,
+    T_base_flange_capture: np.ndarray | None = None,
 ) -> GuideRun:
     """The whole chain. Never moves unless ``execute`` and every check passed.
+
+    ``T_base_flange_capture`` (4, 4), eye-in-hand only: the flange pose when the frame was taken (for a
+    recording made elsewhere); by default the flange pose read from the robot when the run starts.
 
     ``robot_factory(robot_config, backend, host) -> Robot`` defaults to :func:`robot.factory.make_robot`;
     tests pass one that hands out a prepared simulated robot (e.g. with a fault injected).
@@ -199,7 +203,9 @@ def run_guide(
             if calib.setup == "eye_in_hand":
                 # The camera rides on the flange: its pose in base is the flange pose at capture time,
                 # which is the pose now as long as the arm has not moved since the frame was taken.
-                run.T_base_camera = calib.T_base_camera(T_base_tcp_now @ invert(T_flange_tcp))
+                if T_base_flange_capture is None:
+                    T_base_flange_capture = T_base_tcp_now @ invert(T_flange_tcp)
+                run.T_base_camera = calib.T_base_camera(T_base_flange_capture)
             else:
                 run.T_base_camera = calib.T_base_camera()
             if not result.found:

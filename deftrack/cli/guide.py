@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 
+import numpy as np
+
 from deftrack.cli.common import EXIT_FAILED, EXIT_OK, run_cli, setup_logging
 
 PROG = "deftrack-guide"
@@ -30,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--execute", action="store_true", help="move the robot (default: dry run, nothing moves)")
     p.add_argument("--json", action="store_true", help="one JSON object on standard output")
     p.add_argument("--runs-dir", help="folder for run records (overrides guide.runs_dir)")
+    p.add_argument("--capture-flange-pose", metavar="X,Y,Z,RX,RY,RZ",
+                   help="eye-in-hand: the flange pose when the frame was taken, UR pose vector in the base "
+                        "frame (m, rad); default: the flange pose read from the robot now")
     p.add_argument("--reader", choices=["auto", "rosbags", "realsense"], default="auto")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -84,9 +89,22 @@ def main(argv: list[str] | None = None) -> int:
                 frame = -1
             if frame < 0:
                 raise DeftrackError(f"--frame: expected a frame index (0, 1, ...) or 'last', got {args.frame!r}")
+        T_base_flange_capture = None
+        if args.capture_flange_pose:
+            from deftrack.transforms import pose_vector_to_matrix
+
+            try:
+                values = [float(v) for v in args.capture_flange_pose.split(",")]
+            except ValueError:
+                values = []
+            if len(values) != 6 or not all(np.isfinite(values)):
+                raise DeftrackError(f"--capture-flange-pose: expected 6 comma-separated numbers x,y,z,rx,ry,rz, "
+                                    f"got {args.capture_flange_pose!r}")
+            T_base_flange_capture = pose_vector_to_matrix(values)
         run = run_guide(
             args.source, config, calibration, task=args.task, frame=frame, execute=args.execute,
             robot_backend=args.robot, host=args.host, reader=args.reader, runs_dir=args.runs_dir,
+            T_base_flange_capture=T_base_flange_capture,
         )
         if args.json:
             print(json.dumps(run.to_json()))

@@ -348,3 +348,33 @@ def test_paper_mode_cannot_guide(make_recording, make_calibration, tmp_path, cap
     code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--config", cfg,
                               "--execute", "--runs-dir", tmp_path], capsys)
     assert code == 2 and "tracker.mode: deftrack-guide needs 'surface'" in err
+
+
+def test_eye_in_hand_recording_with_its_capture_flange_pose(make_recording, make_calibration, tmp_path, capsys):
+    """A recording taken with the arm elsewhere: the flange pose at capture time places the camera."""
+    from deftrack.synthetic.scene import SceneSpec as Spec
+    from deftrack.transforms import make_transform, matrix_to_pose_vector
+
+    cfg = Config()
+    sim = SimRobot(cfg.robot)
+    sim.connect()
+    T_base_flange_now = sim.get_tcp_pose() @ invert(tcp_transform(cfg.robot))
+    T_base_flange_capture = make_transform(np.eye(3), [0.0, 0.05, 0.0]) @ T_base_flange_now
+    T_flange_camera = invert(T_base_flange_now) @ SLANTED.resolved_T_base_camera()
+    spec = Spec(width=640, height=480, T_base_camera=T_base_flange_capture @ T_flange_camera, groove="line",
+                groove_angle_deg=15.0, groove_depth_m=0.010, sponge_center_xy_m=(0.45, 0.05), seed=12)
+    rec, truth = make_recording(spec, n_frames=1)
+    calib = make_calibration(T_flange_camera, setup="eye_in_hand")
+    pose = ",".join(f"{v:.9f}" for v in matrix_to_pose_vector(T_base_flange_capture))
+    code, out, err = run_cli([rec, "--calibration", calib, "--capture-flange-pose", pose, "--json",
+                              "--runs-dir", tmp_path], capsys)
+    assert code == 0, err
+    path = np.array(json.loads(out)["path_base_m"])
+    assert distance_to_polyline_m(path, truth.centerline_base_m).mean() < 0.0015
+    # Without it the flange pose now is used: the camera is placed 5 cm off, and so is the path.
+    code, out, err = run_cli([rec, "--calibration", calib, "--json", "--runs-dir", tmp_path], capsys)
+    path_now = np.array(json.loads(out)["path_base_m"])
+    assert distance_to_polyline_m(path_now, truth.centerline_base_m).mean() > 0.04
+    code, out, err = run_cli([rec, "--calibration", calib, "--capture-flange-pose", "1,2,3",
+                              "--runs-dir", tmp_path], capsys)
+    assert code == 2 and "--capture-flange-pose: expected 6 comma-separated numbers" in err
