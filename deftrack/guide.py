@@ -21,7 +21,7 @@ import numpy as np
 from deftrack import __version__
 from deftrack.atomic import check_writable_dir, write_json_atomic
 from deftrack.config import Config
-from deftrack.errors import DeftrackError, SourceError
+from deftrack.errors import DeftrackError
 from deftrack.frames import RGBDFrame
 from deftrack.tracker.result import TrackResult
 from deftrack.transforms import apply, invert
@@ -100,7 +100,7 @@ def select_frame(source_spec: str, config: Config, frame: str | int = "last", re
     """Track the source up to the chosen frame (so temporal smoothing applies) and return that frame,
     its result and the source's name. A live camera averages ``guide.live_average_frames`` frames."""
     from deftrack.sources.factory import is_live_spec, open_source
-    from deftrack.track import iter_tracked
+    from deftrack.track import iter_tracked, no_frames_error
 
     live = is_live_spec(source_spec)
     chosen: tuple[RGBDFrame, TrackResult] | None = None
@@ -119,7 +119,7 @@ def select_frame(source_spec: str, config: Config, frame: str | int = "last", re
                 if frame != "last" and f.index >= int(frame):
                     break
     if chosen is None:
-        raise SourceError(f"{name}: no frames with both colour and depth")
+        raise no_frames_error(name, source.stats(), config)
     if frame != "last" and not live and chosen[0].index != int(frame):
         raise DeftrackError(f"--frame {frame}: the source has frames 0..{chosen[0].index} only")
     return chosen[0], chosen[1], name

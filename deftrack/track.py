@@ -116,12 +116,23 @@ def run_track(
                 writer.close()
         summary.source_stats = dict(source.stats())
     if summary.frames == 0:
-        raise SourceError(f"{summary.source}: no frames with both colour and depth")
+        raise no_frames_error(summary.source, summary.source_stats, config)
     if summary.zero_depth_frames == summary.frames:
         raise SourceError(f"{summary.source}: depth is zero everywhere in every frame (no depth data)")
     if confidences:
         summary.mean_confidence = float(np.mean(confidences))
     return summary
+
+
+def no_frames_error(name: str, stats: dict, config: Config) -> SourceError:
+    """The error for a source that yielded no frame, saying why when pairing is the cause."""
+    color, depth = stats.get("unpaired_color", 0), stats.get("unpaired_depth", 0)
+    if color or depth:
+        return SourceError(
+            f"{name}: no colour image had a depth image within source.pair_tolerance_s = "
+            f"{config.source.pair_tolerance_s:.3f} s ({color} colour and {depth} depth images unpaired); "
+            "a recording at a low frame rate needs a larger source.pair_tolerance_s")
+    return SourceError(f"{name}: no frames with both colour and depth")
 
 
 def progress_bar(stream: TextIO = sys.stderr) -> Callable[[int, int | None], None]:

@@ -136,3 +136,23 @@ def test_out_dir_with_an_earlier_run_is_refused(make_recording, tmp_path, capsys
     code, out, err = run_cli([rec, "--out", out_dir], capsys)
     assert code == 2 and "holds an earlier run's output" in err
     assert (out_dir / "tracks.csv").read_bytes() == before
+
+
+def test_nothing_paired_says_which_setting_to_raise(tmp_path, capsys):
+    from deftrack.synthetic.write_rosbag import write_ros2_bag
+
+    # Depth stamped 50 ms after colour, as in a low-rate recording: nothing pairs within the default 20 ms.
+    write_ros2_bag(tmp_path / "late", [render(SLANTED, index=i, stamp_s=i * 0.2).frame for i in range(2)],
+                   depth_stamp_offset_s=0.05)
+    code, out, err = run_cli([tmp_path / "late"], capsys)
+    assert code == 2 and "within source.pair_tolerance_s = 0.020 s (2 colour and 2 depth images unpaired)" in err
+    cfg = tmp_path / "slow.yaml"
+    cfg.write_text("source:\n  pair_tolerance_s: 0.1\n")
+    assert run_cli([tmp_path / "late", "--config", cfg, "--json"], capsys)[0] == 0
+    from deftrack.cli.guide import main as guide
+    from deftrack.demo import DEMO_CALIBRATION
+
+    capsys.readouterr()
+    assert guide([str(tmp_path / "late"), "--calibration", str(DEMO_CALIBRATION), "--runs-dir",
+                  str(tmp_path / "runs")]) == 2
+    assert "within source.pair_tolerance_s" in capsys.readouterr().err
