@@ -195,7 +195,7 @@ def run_guide(
     try:
         f, result, run.source = select_frame(source_spec, config, frame, reader)
         run.frame, run.stamp_s, run.result = f.index, f.stamp_s, result
-        run.timings_ms["track"] = sum(result.timings_ms.values()) if result.timings_ms else float("nan")
+        run.timings_ms["track"] = result.timings_ms.get("total", float("nan"))
         robot = factory(config.robot, robot_backend, host)
         with robot:
             q_current = robot.get_joints()
