@@ -91,8 +91,11 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     fine = _white_mask(color_rgb[y0:y1, x0:x1], cfg, cfg.morph_kernel_px, close=False)
     ys = np.minimum((np.arange(y0, y1) / sy).astype(np.int64), hs - 1)
     xs = np.minimum((np.arange(x0, x1) / sx).astype(np.int64), ws - 1)
-    fine[labels[ys][:, xs] != target] = 0
     contours, _ = cv2.findContours(fine, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    # Other objects' white parts in the box are told apart by their outlines' coarse labels, not per
+    # pixel: coarse components are several coarse pixels apart, so their full-resolution parts never
+    # share an outline.
+    contours = [c for c in contours if np.any(labels[ys[c[:, 0, 1]], xs[c[:, 0, 0]]] == target)]
     if not contours:
         return "the white object vanished at full resolution"
     # The AOI is the convex hull of the object's white parts: a box-shaped object's top face, including
@@ -107,7 +110,7 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
         filled = cv2.erode(filled, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
     X0, Y0 = x0 + bx, y0 + by
     d = depth[Y0:Y0 + bh, X0:X0 + bw]
-    aoi = filled.astype(bool) & (d > 0)
+    aoi = (filled != 0) & (d != 0)
     if int(np.count_nonzero(aoi)) < 3:
         return "the white object has no valid depth"
     return Detection((int(X0), int(Y0), int(bw), int(bh)), aoi, d)

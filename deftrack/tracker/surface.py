@@ -108,20 +108,25 @@ def fit_plane(xn: np.ndarray, yn: np.ndarray, z_m: np.ndarray, inlier_m: float, 
 
 
 def deformation_map(z_m: np.ndarray, valid: np.ndarray, xn: np.ndarray, yn: np.ndarray,
-                    plane: Plane) -> np.ndarray:
+                    plane: Plane, depth_scale_m: float = 1.0) -> np.ndarray:
     """(h, w) float32 distance below the plane (metres, deeper = positive), 3x3-smoothed over valid
     pixels only; -1 where there is no valid pixel in reach.
 
-    z_m: (h, w) float32 depth; valid: (h, w) bool; xn / yn broadcast to (h, w).
+    z_m: (h, w) depth, in units of ``depth_scale_m`` metres (float32 metres, or the raw uint16 depth with
+    its scale); valid: (h, w) bool; xn / yn broadcast to (h, w).
     """
     a, b, c = (np.float32(v) for v in plane.abc)
-    w_plane = (a * xn + b * yn) + c
-    dist = np.float32(plane.dist_m)
-    dv = (z_m * w_plane - np.float32(1.0)) * dist
-    vf = valid.astype(np.float32)
-    dv *= vf
-    num = cv2.blur(dv, (3, 3))
-    den = cv2.blur(vf, (3, 3))
-    out = num / np.maximum(den, np.float32(1e-6))
-    out[~valid] = -1.0
-    return out
+    scale = np.float32(depth_scale_m)
+    # One (h, w) float32 buffer carries the whole computation: the map is the tracker's largest array.
+    dv = np.add(a * scale * xn, (b * scale) * yn + c * scale, dtype=np.float32)
+    np.multiply(dv, z_m, out=dv, casting="unsafe")
+    dv -= np.float32(1.0)
+    dv *= np.float32(plane.dist_m)
+    vf = valid.view(np.uint8)
+    np.multiply(dv, vf, out=dv, casting="unsafe")
+    num = cv2.blur(dv, (3, 3), dst=dv)
+    den = cv2.boxFilter(vf, cv2.CV_32F, (3, 3))
+    np.maximum(den, np.float32(1e-6), out=den)
+    np.divide(num, den, out=num)
+    np.copyto(num, np.float32(-1.0), where=vf == 0)
+    return num

@@ -72,19 +72,18 @@ def _sample_along(values: np.ndarray, ok: np.ndarray) -> np.ndarray | None:
 
 
 def _fit_surface(det: Detection, frame: RGBDFrame, cfg: TrackerConfig, rng: np.random.Generator
-                 ) -> tuple[Plane | None, np.ndarray, np.ndarray, np.ndarray]:
+                 ) -> tuple[Plane | None, np.ndarray, np.ndarray]:
     x0, y0, w, h = det.bbox_px
     xn, yn = _normalised_grid(frame.intrinsics, x0, y0, w, h)
-    z = det.depth.astype(np.float32) * np.float32(frame.depth_scale_m)
     n_valid = int(np.count_nonzero(det.aoi_mask))
     step = max(1, int(np.sqrt(n_valid / FIT_POINTS)))
     m = det.aoi_mask[::step, ::step]
-    zs = z[::step, ::step][m]
+    zs = det.depth[::step, ::step][m].astype(np.float32) * np.float32(frame.depth_scale_m)
     xs = np.broadcast_to(xn, (h, w))[::step, ::step][m]
     ys = np.broadcast_to(yn, (h, w))[::step, ::step][m]
     plane = fit_plane(xs.astype(np.float64), ys.astype(np.float64), zs.astype(np.float64),
                       cfg.surface_inlier_m, cfg.surface_iterations, rng)
-    return plane, z, xn, yn
+    return plane, xn, yn
 
 
 def _paper(det: Detection, cfg: TrackerConfig) -> tuple[LineModel | None, np.ndarray, float]:
@@ -139,13 +138,13 @@ def _surface_line(det: Detection, frame: RGBDFrame, tcfg: TrackerConfig, rng: np
                   res: TrackResult, clock: _Clock) -> tuple[LineModel, Plane, np.ndarray, float, float] | str:
     """``surface`` mode up to the fitted line: (model, plane, deformation map, median deformation along
     the line, confidence), or the reason there is none. Fills ``res.maxima_px`` / ``max_deformation_m``."""
-    plane, z, xn, yn = _fit_surface(det, frame, tcfg, rng)
+    plane, xn, yn = _fit_surface(det, frame, tcfg, rng)
     if plane is None:
         return "could not fit the object's surface (too few valid depth pixels)"
     if plane.inlier_fraction < MIN_SURFACE_INLIER_FRACTION:
         return (f"the object's top is not a surface: only {plane.inlier_fraction:.0%} of its pixels "
                 f"lie within surface_inlier_m {tcfg.surface_inlier_m * 1e3:.1f} mm of the best plane")
-    defo = deformation_map(z, det.aoi_mask, xn, yn, plane)
+    defo = deformation_map(det.depth, det.aoi_mask, xn, yn, plane, frame.depth_scale_m)
     clock.lap("surface")
     floor = 0.5 * tcfg.min_deformation_m
     half = 3 if frame.intrinsics.width < 1000 else 4
