@@ -2,15 +2,19 @@
 
 Run::
 
-    python -m deftrack.bench.tracker            # 640x480 and 1280x720, 200 repeats
+    python -m deftrack.bench.tracker            # 640x480, 1280x720 and 1280x720 near, 200 repeats
     python -m deftrack.bench.tracker --repeats 50 --json
 
-For each resolution it renders a noisy synthetic frame (a slanted groove in a sponge), then prints the
+For each scene it renders a noisy synthetic frame (a slanted groove in a sponge), then prints the
 median milliseconds per frame of every tracker stage in ``surface`` and ``paper`` mode, of the paper's
 method written as plain per-row Python loops (``paper_line_reference`` on the AOI), and of one numpy
 copy of the colour and depth frame (the memory-bandwidth floor), with ratios to the tracker's total.
 OpenCV runs single-threaded (``cv2.setNumThreads(1)``). Next to the wall-clock total it prints the
 thread's CPU time per frame, which other processes on a busy machine disturb less.
+
+The per-pixel work grows with the object's size in the image, so the scenes are the default camera
+(0.6 m above the sponge) at both resolutions, plus the camera at 0.36 m and 0.3 m at 1280x720, where
+the sponge's AOI is about 3x and 4.6x as large; the header of each scene gives its AOI size.
 """
 
 from __future__ import annotations
@@ -30,7 +34,10 @@ from deftrack.tracker.detection import detect_object
 from deftrack.tracker.paper import paper_line_reference
 from deftrack.tracker.tracker import Tracker
 
-RESOLUTIONS = ((640, 480), (1280, 720))
+#: (label, width, height, camera height in metres): the default camera, then a near one (a larger AOI).
+SCENES = (("640x480", 640, 480, 0.6), ("1280x720", 1280, 720, 0.6),
+          ("1280x720, near camera (0.36 m)", 1280, 720, 0.36),
+          ("1280x720, near camera (0.3 m)", 1280, 720, 0.3))
 
 
 def _median_ms(fn: Callable[[], object], repeats: int) -> float:
@@ -59,13 +66,18 @@ def _stage_medians(frame: RGBDFrame, mode: str, repeats: int) -> dict[str, float
     return out
 
 
-def bench_resolution(width: int, height: int, repeats: int) -> dict:
-    """Median ms per stage at one resolution (see the module docstring)."""
-    frame = render(SceneSpec(width=width, height=height, groove_angle_deg=20.0, seed=1)).frame
-    out: dict = {"resolution": f"{width}x{height}"}
+def bench_resolution(width: int, height: int, repeats: int, camera_height_m: float = 0.6,
+                     label: str | None = None) -> dict:
+    """Median ms per stage of one scene (see the module docstring)."""
+    frame = render(SceneSpec(width=width, height=height, camera_height_m=camera_height_m,
+                             groove_angle_deg=20.0, seed=1)).frame
+    det = detect_object(frame.color_rgb, frame.depth, DetectionConfig())
+    if isinstance(det, str):
+        raise SystemExit(f"benchmark scene {label or (width, height)}: {det}")
+    out: dict = {"resolution": label or f"{width}x{height}", "camera_height_m": camera_height_m,
+                 "aoi_px": list(det.bbox_px[2:])}
     out["surface"] = _stage_medians(frame, "surface", repeats)
     out["paper"] = _stage_medians(frame, "paper", repeats)
-    det = detect_object(frame.color_rgb, frame.depth, DetectionConfig())
     loops = max(3, repeats // 20)
     out["paper_loop_ms"] = _median_ms(lambda: paper_line_reference(det.depth, det.aoi_mask, 3), loops)
     out["frame_copy_ms"] = _median_ms(lambda: (frame.color_rgb.copy(), frame.depth.copy()), repeats)
@@ -76,7 +88,8 @@ def _table(results: list[dict]) -> str:
     lines = []
     for r in results:
         s, p = r["surface"], r["paper"]
-        lines.append(f"== {r['resolution']} (median ms per frame, 1 thread)")
+        aoi_w, aoi_h = r["aoi_px"]
+        lines.append(f"== {r['resolution']}, AOI {aoi_w}x{aoi_h} px (median ms per frame, 1 thread)")
         for mode, st in (("surface", s), ("paper", p)):
             stages = "  ".join(f"{k} {v:.3f}" for k, v in st.items() if k not in ("total", "cpu_total"))
             lines.append(f"  {mode:8s} total {st['total']:.3f} (CPU time {st['cpu_total']:.3f})   [{stages}]")
@@ -95,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
-    results = [bench_resolution(w, h, args.repeats) for w, h in RESOLUTIONS]
+    results = [bench_resolution(w, h, args.repeats, cam_m, label) for label, w, h, cam_m in SCENES]
     print(json.dumps(results, indent=1) if args.json else _table(results))
     return 0
 

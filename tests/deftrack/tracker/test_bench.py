@@ -12,5 +12,6 @@ pytestmark = pytest.mark.timeout(120)
 def test_benchmark_prints_stages_and_ratios(capsys) -> None:
     assert bench.main(["--repeats", "2"]) == 0
     out = capsys.readouterr().out
-    for text in ("640x480", "1280x720", "surface", "paper", "plain Python loop", "numpy copy", "ratios"):
+    for text in ("640x480", "1280x720", "near camera (0.36 m)", "near camera (0.3 m)", "AOI", "surface", "paper",
+                 "plain Python loop", "numpy copy", "ratios"):
         assert text in out
