@@ -195,10 +195,21 @@ class Poly:
         self.degree = degree
 
     def _vander(self, t: np.ndarray, degree: int) -> np.ndarray:
-        return np.vander((t - self.c) / self.h, degree + 1, increasing=True)
+        u = (t - self.c) / self.h
+        V = np.empty((u.size, degree + 1))
+        V[:, 0] = 1.0
+        for k in range(1, degree + 1):
+            V[:, k] = u if k == 1 else V[:, k - 1] * u
+        return V
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
-        return self._vander(np.asarray(t, dtype=np.float64), self.degree) @ self.coef
+        # Horner's scheme: the curve is evaluated several times per frame on every scan line.
+        u = (np.asarray(t, dtype=np.float64) - self.c) / self.h
+        out = np.full(u.shape, self.coef[-1])
+        for c in self.coef[-2::-1]:
+            out *= u
+            out += c
+        return out
 
 
 def ransac_rounds_needed(inlier_fraction: float, sample_size: int, confidence: float = RANSAC_CONFIDENCE) -> float:
