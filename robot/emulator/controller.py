@@ -71,6 +71,7 @@ class Motion:
     total_length: float = 0.0
     length_done: float = 0.0
     progress_index: int = 0
+    run_s: float = 0.0             # arc length of the current run at the last tick
 
     def as_dict(self) -> dict:
         return {
@@ -82,6 +83,18 @@ class Motion:
             "start_t": self.start_t, "end_t": self.end_t, "end_reason": self.end_reason,
             "samples": self.samples,
         }
+
+
+def _time_at(run: Run, s_m: float, t_max_s: float) -> float:
+    """Time into ``run`` (s) at which its profile reaches arc length ``s_m``, by bisection on [0, t_max_s]."""
+    lo, hi = 0.0, t_max_s
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if run.profile.at(mid)[0] < s_m:
+            lo = mid
+        else:
+            hi = mid
+    return hi
 
 
 @dataclass
@@ -327,6 +340,7 @@ class Controller:
         start = self.pose if motion.targets[group[0]].kind == "l" else self.q
         motion.run = make_run(start, motion.targets, group)
         motion.run_start_t = now
+        motion.run_s = 0.0
         if motion.asynchronous and group[0] != motion.progress_index:
             motion.progress_index = group[0]
             self._write_async_progress(group[0])
@@ -337,6 +351,7 @@ class Controller:
             return
         motion.run.stop(self.now() - motion.run_start_t, decel)
         motion.run_start_t = self.now()
+        motion.run_s = 0.0
         motion.groups = motion.groups[: motion.run_index + 1]
         self._stopping_for = reason
 
@@ -377,6 +392,14 @@ class Controller:
         self.qd = (self.q - q_prev) / dt
         self.tcp_speed = (self.pose - pose_prev) / dt
         if len(motion.samples) < MAX_SAMPLES:
+            if run.kind == "l":
+                # The arm passes exactly through every waypoint; record those the tick stepped over, so
+                # the record does not depend on how late a tick came on a loaded machine.
+                s_now = run.profile.at(now - motion.run_start_t)[0]
+                for k in np.flatnonzero((run.cum[1:-1] > motion.run_s) & (run.cum[1:-1] < s_now)) + 1:
+                    t_k = motion.run_start_t + _time_at(run, float(run.cum[k]), now - motion.run_start_t)
+                    motion.samples.append([round(t_k, 5), *map(float, run.points[k])])
+                motion.run_s = s_now
             motion.samples.append([round(now, 5), *map(float, self.pose)])
         if motion.asynchronous and index != motion.progress_index and self.runtime_state == RUNTIME_PLAYING:
             motion.progress_index = index
