@@ -7,8 +7,8 @@ import itertools
 import numpy as np
 
 from calibration.detect import Projector
-from calibration.model import constant_per_sample
-from calibration.solvers import Observation, Views, invert_many, predict_px
+from calibration.model import constant_per_sample, invert_many
+from calibration.solvers import Observation, Views, predict_px
 from deftrack.core.transforms import matrix_to_rotvec
 
 

@@ -39,6 +39,11 @@ def robot_motion(setup: str, T_base_flange: np.ndarray) -> np.ndarray:
     raise setup_error(setup)
 
 
+def robot_flange_pose(setup: str, G: np.ndarray) -> np.ndarray:
+    """(4, 4) T_base_flange of the model's robot motion ``G`` (the inverse of :func:`robot_motion`)."""
+    return robot_motion(setup, G)
+
+
 def predict_camera_board(X: np.ndarray, G: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """(4, 4) T_camera_board the model predicts for robot motion ``G``."""
     return invert(X) @ G @ Y
@@ -58,3 +63,13 @@ def mean_transform(Ts: list[np.ndarray]) -> np.ndarray:
     U, _, Vt = np.linalg.svd(M)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return make_transform(U @ D @ Vt, np.mean([T[:3, 3] for T in Ts], axis=0))
+
+
+def invert_many(T: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) inverses of rigid transforms (n, 4, 4)."""
+    R_t = np.swapaxes(T[:, :3, :3], 1, 2)
+    out = np.zeros_like(T)
+    out[:, :3, :3] = R_t
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", R_t, T[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out

@@ -24,6 +24,7 @@ from importlib.metadata import PackageNotFoundError, version
 import numpy as np
 
 from calibration.calib_file import TRANSFORM_KEY, HandEyeCalibration
+from calibration.closed_forms import PAIRWISE_METHODS, leave_one_out_subsets
 from calibration.dataset import Dataset, Sample, decode_image_gray
 from calibration.detect import MIN_CORNERS as MIN_BOARD_CORNERS
 from calibration.detect import BoardDetector, BoardPose, Detection
@@ -48,6 +49,7 @@ from calibration.solvers import (
     pixel_sigma_from_pnp,
     refine_pixels,
     refine_with_noise,
+    solve_hand_eye_subsets,
     solve_opencv,
     uncertainty,
     whitened_rms,
@@ -322,9 +324,15 @@ def _evaluate(name: str, X: np.ndarray, Y: np.ndarray, obs: list[Observation], p
     return MethodResult(name, X, Y, rot, trans, constant_scatter_mm(X, obs), overall_rms_px(X, Y, obs, project))
 
 
-def _fold_rms_px(result: MethodResult, obs: list[Observation], i: int, ctx: _Context) -> float | None:
+def _fold_rms_px(result: MethodResult, obs: list[Observation], i: int | None, ctx: _Context
+                 ) -> float | None | list[float | None]:
     """The pixel RMS of image i's corners under ``result``'s method solved without image i (None when that
-    fold fails). A refinement's fold starts from the full solution (and its fitted noise)."""
+    fold fails). A refinement's fold starts from the full solution (and its fitted noise). With ``i`` None
+    (a pairwise closed form, :mod:`calibration.closed_forms`), every fold's figure, all folds in one pass."""
+    if i is None:
+        folds = solve_hand_eye_subsets(result.name, obs, leave_one_out_subsets(len(obs)))
+        return [None if isinstance(f, CalibrationError) else float(per_sample_rms_px(*f, [obs[k]], ctx.project)[0])
+                for k, f in enumerate(folds)]
     try:
         X, Y = _solve_method(result.name, obs[:i] + obs[i + 1:], ctx, (result.X, result.Y))
     except CalibrationError:
@@ -351,11 +359,14 @@ def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Ob
     ctx = _context(setup, obs, project, options, results)
     todo = [r for r in results.values() if not r.error]
     n = len(obs)
-    # Every (method, fold) is independent: all of them side by side, the slow refinements first.
-    jobs = sorted(((r, i) for r in todo for i in range(n)), key=lambda job: job[0].name not in REFINEMENTS)
-    rms = dict(zip(((r.name, i) for r, i in jobs),
-                   map_ordered(lambda job: _fold_rms_px(job[0], obs, job[1], ctx), jobs, options.workers),
-                   strict=True))
+    # Every (method, fold) is independent: all of them side by side, the slow refinements first; a
+    # pairwise closed form is one job for all its folds.
+    jobs = sorted(((r, i) for r in todo for i in ([None] if r.name in PAIRWISE_METHODS else range(n))),
+                  key=lambda job: job[0].name not in REFINEMENTS)
+    rms: dict[tuple[str, int], float | None] = {}
+    for (r, i), value in zip(jobs, map_ordered(lambda job: _fold_rms_px(job[0], obs, job[1], ctx), jobs,
+                                               options.workers), strict=True):
+        rms.update({(r.name, k): v for k, v in enumerate(value)} if i is None else {(r.name, i): value})
     for r in todo:
         per_fold = [rms[(r.name, i)] for i in range(n)]
         r.loo_per_sample_px = None if any(v is None for v in per_fold) else np.array(per_fold)

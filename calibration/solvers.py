@@ -10,8 +10,9 @@ import cv2
 import numpy as np
 from scipy.optimize import minimize
 
+from calibration.closed_forms import PAIRWISE_METHODS, PairTerms
 from calibration.detect import Projector
-from calibration.model import constant_per_sample, mean_transform
+from calibration.model import constant_per_sample, invert_many, mean_transform
 from deftrack.core.errors import CalibrationError
 from deftrack.core.transforms import invert, make_transform, rotvec_to_matrix
 
@@ -99,16 +100,6 @@ class Views:
         return np.bincount(self.index, minlength=len(self.G))
 
 
-def invert_many(T: np.ndarray) -> np.ndarray:
-    """(n, 4, 4) inverses of rigid transforms (n, 4, 4)."""
-    R_t = np.swapaxes(T[:, :3, :3], 1, 2)
-    out = np.zeros_like(T)
-    out[:, :3, :3] = R_t
-    out[:, :3, 3] = -np.einsum("nij,nj->ni", R_t, T[:, :3, 3])
-    out[:, 3, 3] = 1.0
-    return out
-
-
 def predict_px(views: Views, X: np.ndarray, Y: np.ndarray, project: Projector,
                G: np.ndarray | None = None) -> np.ndarray:
     """(M, 2) every corner where the model inv(X) G_i Y puts it (``G`` (n, 4, 4) defaults to the views')."""
@@ -127,7 +118,13 @@ def _checked(X: np.ndarray, Y: np.ndarray, name: str) -> tuple[np.ndarray, np.nd
 
 def solve_opencv(method: str, obs: list[Observation]) -> tuple[np.ndarray, np.ndarray]:
     """(X, Y) from one OpenCV method. ``calibrateHandEye`` gives X, Y is then averaged over samples;
-    ``calibrateRobotWorldHandEye`` gives both."""
+    ``calibrateRobotWorldHandEye`` gives both. The pairwise methods of :mod:`calibration.closed_forms` are
+    computed there (the same equations and results, for many subsets at once)."""
+    if method in PAIRWISE_METHODS:
+        solution = solve_hand_eye_subsets(method, obs, np.arange(len(obs))[None])[0]
+        if isinstance(solution, CalibrationError):
+            raise solution
+        return solution
     Gs = [o.G for o in obs]
     Cs = [o.C for o in obs]
     if method in HAND_EYE_METHODS:
@@ -157,6 +154,28 @@ def solve_opencv(method: str, obs: list[Observation]) -> tuple[np.ndarray, np.nd
             raise CalibrationError(f"{method}: the solver returned NaN")
         return _checked(invert(Z), invert(Xp), method)
     raise CalibrationError(f"unknown method {method!r}")
+
+
+def solve_hand_eye_subsets(method: str, obs: list[Observation], subsets: np.ndarray
+                           ) -> list[tuple[np.ndarray, np.ndarray] | CalibrationError]:
+    """Per subset ((m, s) sample indices, ascending) the (X, Y) of one pairwise method of
+    :mod:`calibration.closed_forms` solved on those samples alone, or the error that method gave; Y is
+    averaged over the subset's samples as in :func:`solve_opencv`. All subsets in one batched pass."""
+    G_inv = np.array([o.G_inv for o in obs])
+    C = np.array([o.C for o in obs])
+    Xs, ok = PairTerms(G_inv, C).solve(method, subsets)
+    out: list[tuple[np.ndarray, np.ndarray] | CalibrationError] = []
+    for X, good, subset in zip(Xs, ok, subsets, strict=True):
+        if not good:
+            out.append(CalibrationError(f"{method}: the solver returned NaN or no rotation"))
+            continue
+        Y = mean_transform(constant_per_sample(X, [obs[i].G for i in subset], [obs[i].C for i in subset],
+                                               [obs[i].G_inv for i in subset]))
+        try:
+            out.append(_checked(X, Y, method))
+        except CalibrationError as exc:
+            out.append(exc)
+    return out
 
 
 def _compose(T0: np.ndarray, delta: np.ndarray) -> np.ndarray:

@@ -1,0 +1,175 @@
+"""The pairwise hand-eye closed forms of OpenCV's ``calibrateHandEye`` (Park-Martin, Horaud-Dornaika,
+Andreff) computed for many subsets of the samples at once.
+
+Each of them builds one equation per pair of samples (every pair i < j) and solves them by least squares;
+OpenCV does that with a few dozen small matrix objects per pair, which made the leave-one-out folds (20
+folds of 171 pairs each) the larger half of a solve's time. Here every pair's terms are computed once for
+the whole set, and each subset (a fold leaves one sample out) gathers its pairs and solves in one batched
+pass. The equations and the least-squares solutions (OpenCV's ``DECOMP_SVD``) are
+OpenCV's; ``tests/calibration/test_closed_forms.py`` checks that the results equal ``calibrateHandEye``'s.
+
+Notation as OpenCV's: ``Hg`` (n, 4, 4) gripper-to-base (inv(G) in both set-ups), ``Hc`` (n, 4, 4)
+target-to-camera (T_camera_board); the result is camera-to-gripper, X of :mod:`calibration.model`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from calibration.model import invert_many
+
+#: The methods computed here. Tsai-Lenz and Daniilidis stay OpenCV's: OpenCV's Tsai rotation is not the exact
+#: least-squares solution of its equations (it sits about 1e-5 from it), so no reimplementation equals it.
+PAIRWISE_METHODS = ("park", "horaud", "andreff")
+
+
+def _quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """(P, 4) unit quaternions (w, x, y, z) of rotations (P, 3, 3), w >= 0, by the branch on the trace and
+    the largest diagonal term as OpenCV's (Horaud's equations pair two rotations' quaternions, so their signs
+    must agree: with w >= 0 they do, and the results are OpenCV's also for rotations past 90 deg)."""
+    m00, m01, m02 = R[:, 0, 0], R[:, 0, 1], R[:, 0, 2]
+    m10, m11, m12 = R[:, 1, 0], R[:, 1, 1], R[:, 1, 2]
+    m20, m21, m22 = R[:, 2, 0], R[:, 2, 1], R[:, 2, 2]
+    trace = m00 + m11 + m22
+    cases = [trace > 0, (m00 > m11) & (m00 > m22), m11 > m22]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = [np.sqrt(trace + 1.0) * 2, np.sqrt(1.0 + m00 - m11 - m22) * 2, np.sqrt(1.0 + m11 - m00 - m22) * 2,
+             np.sqrt(1.0 + m22 - m00 - m11) * 2]
+        per_case = [
+            (0.25 * s[0], (m21 - m12) / s[0], (m02 - m20) / s[0], (m10 - m01) / s[0]),
+            ((m21 - m12) / s[1], 0.25 * s[1], (m01 + m10) / s[1], (m02 + m20) / s[1]),
+            ((m02 - m20) / s[2], (m01 + m10) / s[2], 0.25 * s[2], (m12 + m21) / s[2]),
+            ((m10 - m01) / s[3], (m02 + m20) / s[3], (m12 + m21) / s[3], 0.25 * s[3]),
+        ]
+    q = np.stack([np.select(cases, [c[k] for c in per_case[:3]], per_case[3][k]) for k in range(4)], axis=1)
+    return q * np.where(q[:, :1] < 0, -1.0, 1.0)
+
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(m, 3, 3) rotations of quaternions (m, 4) (w, x, y, z)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack([
+        np.stack([1 - 2 * y * y - 2 * z * z, 2 * x * y - 2 * z * w, 2 * x * z + 2 * y * w], axis=1),
+        np.stack([2 * x * y + 2 * z * w, 1 - 2 * x * x - 2 * z * z, 2 * y * z - 2 * x * w], axis=1),
+        np.stack([2 * x * z - 2 * y * w, 2 * y * z + 2 * x * w, 1 - 2 * x * x - 2 * y * y], axis=1),
+    ], axis=1)
+
+
+def _lstsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(m, k) least-squares solutions of (m, r, k) full-rank systems with right-hand sides (m, r).
+
+    By the normal equations followed by one step of iterative refinement on the residual, which brings
+    the solution to what an SVD gives (within 1e-14 on these systems) at a fraction of a batched SVD's cost."""
+    At = np.swapaxes(A, 1, 2)
+    N = At @ A
+    x = np.linalg.solve(N, (At @ b[..., None]))[..., 0]
+    r = b - (A @ x[..., None])[..., 0]
+    return x + np.linalg.solve(N, (At @ r[..., None]))[..., 0]
+
+
+def normalize_rotation(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((m, 3, 3) nearest rotations, (m,) bool ok) of (m, 3, 3) estimates: scaled to unit determinant,
+    projected by SVD, a reflection turned into a rotation; ``ok`` is False where the determinant is
+    (numerically) zero and no rotation can be read."""
+    det = np.linalg.det(R)
+    ok = np.abs(det) >= np.finfo(np.float32).eps
+    safe = np.where(ok, det, 1.0)
+    R = np.cbrt(np.sign(safe) / np.abs(safe))[:, None, None] * R
+    U, _, Vt = np.linalg.svd(R)
+    flip = np.where(np.linalg.det(U @ Vt) < 0, -1.0, 1.0)
+    D = np.zeros((len(R), 3, 3))
+    D[:, 0, 0] = D[:, 1, 1] = 1.0
+    D[:, 2, 2] = flip
+    return U @ D @ Vt, ok
+
+
+class PairTerms:
+    """Every pair's motions of one data set, computed once for any number of subsets.
+
+    Hg, Hc : (n, 4, 4) as in the module notes. ``pair_index[i, j]`` (i < j) is the pair's row."""
+
+    def __init__(self, Hg: np.ndarray, Hc: np.ndarray) -> None:
+        n = len(Hg)
+        self.n = n
+        i, j = np.triu_indices(n, 1)
+        self.pair_index = np.full((n, n), -1, dtype=int)
+        self.pair_index[i, j] = np.arange(len(i))
+        Hgij = invert_many(Hg[j]) @ Hg[i]
+        Hcij = Hc[j] @ invert_many(Hc[i])
+        self.Rg, self.tg = Hgij[:, :3, :3], Hgij[:, :3, 3]
+        self.Rc, self.tc = Hcij[:, :3, :3], Hcij[:, :3, 3]
+        self._cache: dict[str, np.ndarray] = {}
+
+    def pairs(self, subsets: np.ndarray) -> np.ndarray:
+        """(m, K) the pair rows of each subset ((m, s) sample indices, ascending), in OpenCV's order."""
+        a, b = np.triu_indices(subsets.shape[1], 1)
+        return self.pair_index[subsets[:, a], subsets[:, b]]
+
+    def _translation(self, R: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        """(m, 3) t of (I - Rg_ij) t = tg_ij - R tc_ij over each subset's pairs, for its rotation R (m, 3, 3)."""
+        m, K = pairs.shape
+        A = (np.eye(3) - self.Rg[pairs]).reshape(m, 3 * K, 3)
+        b = (self.tg[pairs] - np.einsum("mij,mkj->mki", R, self.tc[pairs])).reshape(m, 3 * K)
+        return _lstsq(A, b)
+
+    def park(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if "park" not in self._cache:
+            a = Rotation.from_matrix(self.Rg).as_rotvec()
+            b = Rotation.from_matrix(self.Rc).as_rotvec()
+            self._cache["park"] = b[:, :, None] * a[:, None, :]
+        M = self._cache["park"][pairs].sum(axis=1)
+        # R = (M^T M)^(-1/2) M^T; motion about one axis only leaves M^T M singular, and R NaN (as OpenCV's).
+        lam, V = np.linalg.eigh(np.swapaxes(M, 1, 2) @ M)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            R = (V / np.sqrt(lam)[:, None, :]) @ np.swapaxes(V, 1, 2) @ np.swapaxes(M, 1, 2)
+        return R, self._translation(R, pairs)
+
+    def horaud(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if "horaud" not in self._cache:
+            g, c = _quat_wxyz(self.Rg), _quat_wxyz(self.Rc)
+            r0, rx, ry, rz = g.T
+            Q = np.stack([np.stack([r0, -rx, -ry, -rz], 1), np.stack([rx, r0, -rz, ry], 1),
+                          np.stack([ry, rz, r0, -rx], 1), np.stack([rz, -ry, rx, r0], 1)], 1)
+            r0, rx, ry, rz = c.T
+            W = np.stack([np.stack([r0, -rx, -ry, -rz], 1), np.stack([rx, r0, rz, -ry], 1),
+                          np.stack([ry, -rz, r0, rx], 1), np.stack([rz, ry, -rx, r0], 1)], 1)
+            D = Q - W
+            self._cache["horaud"] = np.swapaxes(D, 1, 2) @ D
+        A = self._cache["horaud"][pairs].sum(axis=1)
+        _, V = np.linalg.eigh(A)
+        R = _quat_to_matrix(V[:, :, 0])  # the eigenvector of the smallest eigenvalue
+        return R, self._translation(R, pairs)
+
+    def andreff(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if "andreff" not in self._cache:
+            P = len(self.Rg)
+            A = np.zeros((P, 12, 13))
+            A[:, :9, :9] = np.eye(9) - np.einsum("pab,pcd->pacbd", self.Rg, self.Rc).reshape(P, 9, 9)
+            A[:, 9:, :9] = np.einsum("ab,pc->pabc", np.eye(3), self.tc).reshape(P, 3, 9)
+            A[:, 9:, 9:12] = np.eye(3) - self.Rg
+            A[:, 9:, 12] = self.tg
+            self._cache["andreff"] = A
+        m, K = pairs.shape
+        rows = self._cache["andreff"][pairs]
+        x = _lstsq(rows[..., :12].reshape(m, 12 * K, 12), rows[..., 12].reshape(m, 12 * K))
+        R, ok = normalize_rotation(x[:, :9].reshape(m, 3, 3))
+        return R, x[:, 9:], ok
+
+    def solve(self, method: str, subsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((m, 4, 4) X per subset, (m,) bool: a rotation could be read) for (m, s) sample indices."""
+        pairs = self.pairs(np.asarray(subsets, dtype=int))
+        if method == "andreff":
+            R, t, ok = self.andreff(pairs)
+        else:
+            R, t = getattr(self, method)(pairs)
+            ok = np.ones(len(R), dtype=bool)
+        X = np.zeros((len(R), 4, 4))
+        X[:, :3, :3], X[:, :3, 3], X[:, 3, 3] = R, t, 1.0
+        return X, ok & np.all(np.isfinite(X), axis=(1, 2))
+
+
+def leave_one_out_subsets(n: int) -> np.ndarray:
+    """(n, n - 1) the sample indices of each fold, fold k leaving sample k out."""
+    full = np.arange(n)
+    return np.array([np.delete(full, k) for k in range(n)], dtype=int)

@@ -1,0 +1,65 @@
+"""The pairwise closed forms computed in calibration.closed_forms equal OpenCV's calibrateHandEye, on the
+full set and on every leave-one-out fold, and the leave-one-out figures built on them are the per-fold
+re-solve's."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration.closed_forms import PAIRWISE_METHODS, leave_one_out_subsets
+from calibration.model import constant_per_sample, mean_transform
+from calibration.solvers import HAND_EYE_METHODS, Observation, solve_hand_eye_subsets
+from deftrack.core.transforms import invert, make_transform, rotvec_to_matrix
+
+#: Measured: at most 3e-15 apart (entries of X: rotation, metres); the bound leaves room for rounding only.
+TOL = 1e-12
+
+
+def _motions(n: int, noise_deg: float, noise_m: float, seed: int) -> list[Observation]:
+    """n samples of a known X, Y: G with rotations up to ~50 deg about varied axes, C = inv(X) G Y with
+    rotation and translation noise (as PnP and a robot's error leave it)."""
+    rng = np.random.default_rng(seed)
+    X = make_transform(rotvec_to_matrix([0.3, -1.2, 2.0]), np.array([0.05, -0.07, 0.12]))
+    Y = make_transform(rotvec_to_matrix([2.9, 0.1, -0.2]), np.array([0.4, 0.1, 0.02]))
+    obs = []
+    for _ in range(n):
+        G = make_transform(rotvec_to_matrix(rng.normal(0.0, 0.5, 3)), rng.uniform(-0.3, 0.3, 3) + [0.4, 0.0, 0.4])
+        E = make_transform(rotvec_to_matrix(np.radians(rng.normal(0.0, noise_deg, 3))), rng.normal(0.0, noise_m, 3))
+        obs.append(Observation(G, invert(X) @ G @ Y @ E, np.zeros((0, 3)), np.zeros((0, 2))))
+    return obs
+
+
+def _opencv_X(method: str, obs: list[Observation]) -> np.ndarray:
+    Hs = [o.G_inv for o in obs]
+    R, t = cv2.calibrateHandEye([H[:3, :3] for H in Hs], [H[:3, 3].reshape(3, 1) for H in Hs],
+                                [o.C[:3, :3] for o in obs], [o.C[:3, 3].reshape(3, 1) for o in obs],
+                                method=HAND_EYE_METHODS[method])
+    return make_transform(np.asarray(R), np.asarray(t).reshape(3))
+
+
+@pytest.mark.parametrize("method", PAIRWISE_METHODS)
+@pytest.mark.parametrize(("noise_deg", "noise_m", "seed"), [(0.0, 0.0, 1), (0.05, 0.2e-3, 2), (0.5, 2e-3, 3)])
+def test_equals_opencv_on_the_set_and_every_fold(method: str, noise_deg: float, noise_m: float, seed: int) -> None:
+    obs = _motions(12, noise_deg, noise_m, seed)
+    full, folds = np.arange(len(obs))[None], leave_one_out_subsets(len(obs))
+    solutions = solve_hand_eye_subsets(method, obs, full) + solve_hand_eye_subsets(method, obs, folds)
+    worst_X = worst_Y = 0.0
+    for subset, solution in zip([*full, *folds], solutions, strict=True):
+        assert not isinstance(solution, Exception), solution
+        X, Y = solution
+        part = [obs[i] for i in subset]
+        X_cv = _opencv_X(method, part)
+        Y_cv = mean_transform(constant_per_sample(X_cv, [o.G for o in part], [o.C for o in part]))
+        worst_X = max(worst_X, float(np.abs(X - X_cv).max()))
+        worst_Y = max(worst_Y, float(np.abs(Y - Y_cv).max()))
+    assert worst_X < TOL, f"{method}: X up to {worst_X:.2e} from OpenCV's"
+    assert worst_Y < TOL, f"{method}: Y up to {worst_Y:.2e} from OpenCV's"
+
+
+def test_leave_one_out_subsets_leave_each_sample_out_once() -> None:
+    folds = leave_one_out_subsets(5)
+    assert folds.shape == (5, 4)
+    for k, fold in enumerate(folds):
+        assert k not in fold and list(fold) == sorted(set(range(5)) - {k})
