@@ -14,6 +14,13 @@ See it in the images (PNGs with the predicted and detected corners, base and TCP
 
     deftrack-calibrate verify --calibration calibration.yaml fresh_set --out verify_pngs
 
+or in one frame of a recording, or of the live camera, at the flange pose given or read from the robot::
+
+    deftrack-calibrate verify --calibration calibration.yaml --recording rec.db3 --frame 12 \
+        --flange-pose 0.4,0.1,0.5,3.14,0,0 --out verify_pngs
+    deftrack-calibrate verify --calibration calibration.yaml --camera realsense --robot ur --host 192.168.1.10 \
+        --out verify_pngs
+
 See it at the cell: the tool tip hovers 50 mm above the board centre where the calibration puts it (every
 check of deftrack-guide first; a dry run that moves nothing without --execute)::
 
@@ -30,18 +37,19 @@ from dataclasses import fields, replace
 
 import numpy as np
 
-from calibration.calib_file import check_output_path, load_calibration, save_calibration
+from calibration.board import load_board
+from calibration.calib_file import HandEyeCalibration, check_output_path, load_calibration, save_calibration
 from calibration.capture import capture_from_cli
 from calibration.check import check_calibration
 from calibration.config import load_calibration_settings, load_motion_settings
 from calibration.dataset import load_dataset
+from calibration.frame_input import flange_pose_from_robot, live_frame, parse_pose, recording_frame
 from calibration.hover import board_point_in_base, print_hover, run_hover
 from calibration.solve import ALL_METHODS, SolveOptions, report_to_calibration, solve_dataset
-from calibration.verify import print_verify_table, verify_calibration
+from calibration.verify import VerifyReport, print_verify_table, verify_calibration, verify_frame
 from deftrack.core.cli import EXIT_FAILED, EXIT_OK, add_common_options, parse_args, run_cli
 from deftrack.core.errors import ConfigError
 from deftrack.core.runs import default_runs_dir, new_record_path, writable_runs_dir
-from deftrack.core.transforms import pose_vector_to_matrix
 from robot.config import UR_MODELS
 
 PROG = "deftrack-calibrate"
@@ -101,13 +109,24 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--max-moved-deg", type=float, help="calibration.max_moved_deg")
 
     v = sub.add_parser("verify", parents=[config],
-                       help="draw a calibration over a sample set's images (PNGs) and report its error")
-    v.add_argument("dataset", help="sample set folder")
+                       help="draw a calibration over a sample set's images, or one frame (PNGs), and report its "
+                            "error")
+    v.add_argument("dataset", nargs="?", help="sample set folder (or --recording / --camera for one frame)")
     v.add_argument("--calibration", required=True, help="calibration file to verify")
     v.add_argument("--out", help="folder for the PNGs (required without --hover)")
     v.add_argument("--json", action="store_true")
     v.add_argument("--max-px", type=float, default=2.0, help="RMS corner error (px) that calls for recalibration")
     v.add_argument("--max-mm", type=float, default=2.0, help="RMS board error (mm) that calls for recalibration")
+    f = v.add_argument_group("one frame instead of a sample set: the board's pose is the calibration's own")
+    f.add_argument("--recording", help="a recording (RealSense .bag/.db3 or a ROS bag): verify on one of its frames")
+    f.add_argument("--frame", type=int, default=0, metavar="N", help="--recording: the frame number (from 0)")
+    f.add_argument("--camera", dest="live_camera", choices=("realsense",),
+                   help="verify on a frame of the live camera")
+    f.add_argument("--tcp-offset", dest="frame_tcp_offset", nargs="+", default=None, metavar="V",
+                   help="where the TCP axes are drawn: the TCP in the flange frame, x,y,z,rx,ry,rz "
+                        "(default: at the flange)")
+    f.add_argument("--board", dest="frame_board", help="board.yaml (default: the board the calibration was "
+                                                        "solved with)")
     h = v.add_argument_group("hover test (--hover): the TCP hovers above a board point the camera sees")
     h.add_argument("--hover", action="store_true",
                    help="move the TCP to --height-m above the board point where the calibration puts it (dry run "
@@ -122,8 +141,9 @@ def _parser() -> argparse.ArgumentParser:
     h.add_argument("--sample", help="eye_in_hand: the sample image whose board pose is used (default: the first)")
     h.add_argument("--image", help="an image of the board lying in the cell (needed eye_to_hand: the samples show "
                                    "the board on the tool)")
-    h.add_argument("--flange-pose", type=float, nargs=6, default=None, metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
-                   help="eye_in_hand with --image: the flange pose it was taken at (UR pose vector, base frame)")
+    h.add_argument("--flange-pose", nargs="+", default=None, metavar="V",
+                   help="the flange pose the frame (or, eye_in_hand, the --hover --image) was taken at: UR pose "
+                        "vector x,y,z,rx,ry,rz, base frame (a frame without it: read from --robot)")
     h.add_argument("--dwell-s", type=float, default=5.0, help="how long the TCP stays at the hover point (s)")
     h.add_argument("--record", help="write the run's record (JSON) here; with --execute it is written by "
                    "default to the user's runs folder ($XDG_DATA_HOME/deftrack/runs/hover_*.json)")
@@ -139,6 +159,9 @@ def apply_config(args: argparse.Namespace) -> argparse.Namespace:
     """
     robot, settings = load_calibration_settings(args.config)
     args.robot_config = robot
+    # Whether the robot backend was named, before the config fills it in (verify on one frame reads the
+    # flange pose from a robot only when asked to).
+    args.robot_given = getattr(args, "robot", None) is not None
     for key, value in (("robot", robot.backend), ("host", robot.host), ("model", robot.model)):
         if getattr(args, key, "absent") is None:
             setattr(args, key, value)
@@ -236,7 +259,7 @@ def run_hover_test(args: argparse.Namespace) -> int:
     safety, trajectory = load_motion_settings(args.config)
     robot_cfg = replace(args.robot_config, backend=args.robot, host=args.host, model=args.model)
     calib, dataset = load_calibration(args.calibration), load_dataset(args.dataset)
-    flange = None if args.flange_pose is None else pose_vector_to_matrix(np.asarray(args.flange_pose))
+    flange = None if args.flange_pose is None else parse_pose(args.flange_pose)
     target = board_point_in_base(calib, dataset, corner=args.corner, sample=args.sample, image=args.image,
                                  T_base_flange_image=flange)
     record = args.record
@@ -255,10 +278,38 @@ def run_verify(args: argparse.Namespace) -> int:
         return run_hover_test(args)
     if args.out is None:
         raise ConfigError("verify: --out FOLDER is required for the verify images (or pass --hover)")
-    report = verify_calibration(load_calibration(args.calibration), load_dataset(args.dataset), args.out,
-                                max_rms_px=args.max_px, max_rms_mm=args.max_mm)
+    calib = load_calibration(args.calibration)
+    sources = [name for name, given in (("a sample set", args.dataset), ("--recording", args.recording),
+                                        ("--camera", args.live_camera)) if given]
+    if len(sources) != 1:
+        raise ConfigError("verify: give one of a sample set folder, --recording FILE or --camera realsense"
+                          + (f" (got {' and '.join(sources)})" if sources else ""))
+    if args.dataset:
+        report = verify_calibration(calib, load_dataset(args.dataset), args.out,
+                                    max_rms_px=args.max_px, max_rms_mm=args.max_mm)
+    else:
+        report = _verify_one_frame(args, calib)
     _report(args, report, print_verify_table)
     return EXIT_FAILED if report.recalibrate else EXIT_OK
+
+
+def _verify_one_frame(args: argparse.Namespace, calib: HandEyeCalibration) -> VerifyReport:
+    """``verify`` on frame --frame of --recording or on the live camera, at --flange-pose or the robot's."""
+    if args.flange_pose is not None:
+        T_base_flange = parse_pose(args.flange_pose)
+    elif args.robot_given:
+        T_base_flange = None  # read once the frame is taken, as close to it as possible
+    else:
+        raise ConfigError("verify on one frame: give the flange pose it was taken at (--flange-pose "
+                          "x,y,z,rx,ry,rz) or read it from the robot (--robot ur --host ADDRESS)")
+    T_flange_tcp = None if args.frame_tcp_offset is None else parse_pose(args.frame_tcp_offset, "--tcp-offset")
+    board = load_board(args.frame_board) if args.frame_board else None
+    frame = recording_frame(args.recording, args.frame) if args.recording else live_frame()
+    if T_base_flange is None:
+        T_base_flange = flange_pose_from_robot(replace(args.robot_config, backend=args.robot, host=args.host,
+                                                       model=args.model))
+    return verify_frame(calib, frame.gray, frame.intrinsics, T_base_flange, args.out, frame.name, board=board,
+                        T_flange_tcp=T_flange_tcp, max_rms_px=args.max_px, max_rms_mm=args.max_mm)
 
 
 def _report(args: argparse.Namespace, result, print_text) -> None:
