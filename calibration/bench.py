@@ -2,7 +2,7 @@
 of the solved transform, medians over seeds, for both set-ups.
 
     python -m calibration.bench --seeds 5 --samples 20
-    mkdir /tmp/base && git archive a431d5d | tar -x -C /tmp/base   # the code before the threaded solve
+    mkdir /tmp/base && git archive main | tar -x -C /tmp/base   # the code to compare with
     taskset -c 0,1 python -m calibration.bench --speed --baseline-tree /tmp/base
 
 ``--speed`` times ``solve`` (reading the set, detection, every method, leave-one-out) on one synthetic

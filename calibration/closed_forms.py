@@ -5,8 +5,8 @@ Each of them builds one equation per pair of samples (every pair i < j) and solv
 OpenCV does that with a few dozen small matrix objects per pair, which made the leave-one-out folds (20
 folds of 171 pairs each) the larger half of a solve's time. Here every pair's terms are computed once for
 the whole set, and each subset (a fold leaves one sample out) gathers its pairs and solves in one batched
-pass. The equations and the least-squares solutions (OpenCV's ``DECOMP_SVD``) are
-OpenCV's; ``tests/calibration/test_closed_forms.py`` checks that the results equal ``calibrateHandEye``'s.
+pass. The equations are OpenCV's, and so are the results: ``tests/calibration/test_closed_forms.py`` checks
+that they equal ``calibrateHandEye``'s.
 
 Notation as OpenCV's: ``Hg`` (n, 4, 4) gripper-to-base (inv(G) in both set-ups), ``Hc`` (n, 4, 4)
 target-to-camera (T_camera_board); the result is camera-to-gripper, X of :mod:`calibration.model`.

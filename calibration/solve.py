@@ -16,6 +16,7 @@ The images' detection and the leave-one-out folds run side by side on threads
 from __future__ import annotations
 
 import datetime
+import itertools
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -359,10 +360,15 @@ def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Ob
     ctx = _context(setup, obs, project, options, results)
     todo = [r for r in results.values() if not r.error]
     n = len(obs)
-    # Every (method, fold) is independent: all of them side by side, the slow refinements first; a
-    # pairwise closed form is one job for all its folds.
-    jobs = sorted(((r, i) for r in todo for i in ([None] if r.name in PAIRWISE_METHODS else range(n))),
-                  key=lambda job: job[0].name not in REFINEMENTS)
+    # Every (method, fold) is independent: all of them side by side; a pairwise closed form is one job for
+    # all its folds. The numpy jobs (refinements, closed forms) hold Python's lock for most of their time
+    # and OpenCV's solvers release it, so the two kinds alternate: while one thread refines, another can
+    # run an OpenCV fold in parallel (numpy jobs first, the slowest).
+    numpy_jobs = [(r, i) for r in todo if r.name in REFINEMENTS for i in range(n)]
+    numpy_jobs += [(r, None) for r in todo if r.name in PAIRWISE_METHODS]
+    opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in PAIRWISE_METHODS
+                   for i in range(n)]
+    jobs = [job for pair in itertools.zip_longest(numpy_jobs, opencv_jobs) for job in pair if job is not None]
     rms: dict[tuple[str, int], float | None] = {}
     for (r, i), value in zip(jobs, map_ordered(lambda job: _fold_rms_px(job[0], obs, job[1], ctx), jobs,
                                                options.workers), strict=True):

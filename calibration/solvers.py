@@ -163,7 +163,10 @@ def solve_hand_eye_subsets(method: str, obs: list[Observation], subsets: np.ndar
     averaged over the subset's samples as in :func:`solve_opencv`. All subsets in one batched pass."""
     G_inv = np.array([o.G_inv for o in obs])
     C = np.array([o.C for o in obs])
-    Xs, ok = PairTerms(G_inv, C).solve(method, subsets)
+    try:
+        Xs, ok = PairTerms(G_inv, C).solve(method, subsets)
+    except np.linalg.LinAlgError:  # the motions leave the equations singular (e.g. one rotation axis only)
+        return [CalibrationError(f"{method}: the motions leave the solver's equations singular")] * len(subsets)
     out: list[tuple[np.ndarray, np.ndarray] | CalibrationError] = []
     for X, good, subset in zip(Xs, ok, subsets, strict=True):
         if not good:
