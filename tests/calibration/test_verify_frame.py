@@ -78,14 +78,16 @@ def test_one_recorded_frame_tells_a_right_from_a_wrong_calibration(recordings, t
             per_frame.append((code, doc))
         figures[label] = per_frame
     for code, doc in figures["right"]:
-        # The true transform and board pose: the corners to their detection noise (about 0.2 px; the robot
-        # pose given is the exact one), the board within a few tenths of a millimetre of its PnP pose.
+        # The true transform and board pose: the corners to their detection noise (measured 0.15-0.26 px; the
+        # robot pose given is the exact one), the board within 0.05-0.35 mm of its PnP pose.
         assert code == 0 and doc["recalibrate"] is False, doc
         assert doc["rms_px"] < 0.4 and doc["rms_mm"] < 0.5, doc
     for code, doc in figures["wrong"]:
-        # 5 mm / 1 deg off: several pixels and millimetres in every frame (as over a sample set); exit 1.
+        # 5 mm / 1 deg off: measured 12.3-13.7 px and 8.2-10.3 mm in these frames, exit 1. More than over a
+        # sample set (about 5 px / 4.5 mm), where the board pose fitted to all images absorbs part of the
+        # error; here the board pose is the true one, so all of the 1 deg shows, about 9 mm at 0.5 m.
         assert code == 1 and doc["recalibrate"] is True, doc
-        assert 3.0 < doc["rms_px"] < 15.0 and 3.0 < doc["rms_mm"] < 12.0, doc
+        assert 9.0 < doc["rms_px"] < 18.0 and 6.0 < doc["rms_mm"] < 13.0, doc
     right_worst = max(doc["rms_px"] for _, doc in figures["right"])
     wrong_least = min(doc["rms_px"] for _, doc in figures["wrong"])
     assert wrong_least > 10 * right_worst
