@@ -125,13 +125,14 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--tcp-offset", dest="frame_tcp_offset", nargs="+", default=None, metavar="V",
                    help="where the TCP axes are drawn: the TCP in the flange frame, x,y,z,rx,ry,rz "
                         "(default: at the flange)")
-    f.add_argument("--board", dest="frame_board", help="board.yaml (default: the board the calibration was "
-                                                        "solved with)")
+    f.add_argument("--board", dest="frame_board", metavar="FILE",
+                   help="board.yaml (default: the board the calibration was solved with)")
     h = v.add_argument_group("hover test (--hover): the TCP hovers above a board point the camera sees")
     h.add_argument("--hover", action="store_true",
                    help="move the TCP to --height-m above the board point where the calibration puts it (dry run "
                         "without --execute); every check of deftrack-guide runs first")
-    h.add_argument("--robot", choices=("sim", "ur"), help="robot backend (overrides robot.backend)")
+    h.add_argument("--robot", choices=("sim", "ur"), help="robot backend (overrides robot.backend); on one frame "
+                                                           "without --flange-pose the pose is read from it")
     h.add_argument("--host", help="robot controller address for ur (overrides robot.host)")
     h.add_argument("--model", choices=UR_MODELS, help="UR model (overrides robot.model)")
     h.add_argument("--execute", action="store_true", help="move the arm (default: print the poses and checks only)")

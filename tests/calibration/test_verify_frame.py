@@ -128,6 +128,9 @@ def test_bad_input_is_one_line_and_exit_2(recordings, tmp_path, capsys) -> None:
     _one_line_exit_2([*base, str(tmp_path), "--recording", str(rec), "--flange-pose", pose], capsys,
                      "verify: give one of a sample set folder, --recording FILE or --camera realsense (got a sample "
                      "set and --recording)")
+    _one_line_exit_2(base, capsys, "verify: give one of a sample set folder, --recording FILE or --camera realsense")
+    _one_line_exit_2([*base, "--recording", str(rec), "--frame", "-1", "--flange-pose", pose], capsys,
+                     "--frame: expected a frame number 0, 1, ..., got -1")
     _one_line_exit_2([*base, "--recording", str(tmp_path / "none.db3"), "--flange-pose", pose], capsys,
                      "recording not found")
     # A frame without the board: the same recording's camera looking at nothing (an empty grey frame).
