@@ -83,9 +83,22 @@ def run(setups: tuple[str, ...], seeds: int, samples: int, noise_sigma: float, r
 _TIMED_SOLVE = """
 import json, sys, time
 import numpy as np
+import calibration.solve as solve_module
 from calibration.dataset import load_dataset
 from calibration.solve import SolveOptions, solve_dataset
 from deftrack.core.transforms import transform_error
+phases = {"detect_s": 0.0, "loo_s": 0.0}
+def timed(name, fn):
+    # The solve looks both up in its module when it calls them: wall time of each, the call unchanged.
+    def call(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            phases[name] += time.perf_counter() - t
+    return call
+solve_module.detect_samples = timed("detect_s", solve_module.detect_samples)
+solve_module.add_leave_one_out = timed("loo_s", solve_module.add_leave_one_out)
 t0, c0 = time.perf_counter(), time.process_time()
 dataset = load_dataset(sys.argv[1])
 options = SolveOptions() if len(sys.argv) < 4 else SolveOptions(workers=int(sys.argv[3]))
@@ -93,7 +106,7 @@ report = solve_dataset(dataset, options)
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 dt, dr = transform_error(report.X, np.array(json.loads(sys.argv[2])))
 print(json.dumps({"wall_s": wall, "cpu_s": cpu, "method": report.method, "error_mm": dt * 1000.0, "error_deg": dr,
-                  "loo_px": report.best.loo_rms_px,
+                  "loo_px": report.best.loo_rms_px, **phases,
                   "loo_all": {k: m.loo_rms_px for k, m in report.methods.items()}}))
 """
 
@@ -118,7 +131,9 @@ def speed(trees: dict[str, Path], repeats: int, samples: int) -> dict:
                 env = dict(os.environ, PYTHONPATH=str(trees[label]))
                 if threads == "1":
                     env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-                cold_dir = Path(tmp) / f"cold_cache_{k}_{len(out)}"
+                # A folder of its own for every cold run (one per round and variant: a folder shared by the
+                # variants of a round would make all but the first warm).
+                cold_dir = Path(tmp) / f"cold_cache_{k}_{label}_{threads}_{workers}"
                 env["DEFTRACK_CACHE_DIR"] = str(warm_dir if cache == "warm" else cold_dir)
                 argv = [str(data), truth] + ([] if workers == "auto" else [workers])
                 if cache == "warm" and not warm_dir.exists():
@@ -138,14 +153,16 @@ def print_speed(res: dict, samples: int, load_before: tuple, load_after: tuple) 
           f"over {len(next(iter(res.values())))} runs, each in a fresh process, on {cpus} CPU(s)")
     print(f"load average (1, 5, 15 min) before {', '.join(f'{v:.2f}' for v in load_before)}, after "
           f"{', '.join(f'{v:.2f}' for v in load_after)}")
-    print(f"{'code':<10}{'blas':>8}{'threads':>8}{'cache':>6}{'wall_s':>8}{'cpu_s':>7}{'min_wall':>9}{'chosen':>10}"
-          f"{'loo_px':>8}{'err_mm':>8}{'err_deg':>8}")
+    print(f"{'code':<10}{'blas':>8}{'threads':>8}{'cache':>6}{'wall_s':>8}{'cpu_s':>7}{'min_wall':>9}{'detect_s':>9}"
+          f"{'loo_s':>7}{'chosen':>10}{'loo_px':>8}{'err_mm':>8}{'err_deg':>8}")
     for (label, threads, workers, cache), runs in res.items():
-        med = {k: float(np.median([r[k] for r in runs])) for k in ("wall_s", "cpu_s", "loo_px", "error_mm",
-                                                                    "error_deg")}
+        med = {k: float(np.median([r[k] for r in runs])) for k in ("wall_s", "cpu_s", "detect_s", "loo_s", "loo_px",
+                                                                    "error_mm", "error_deg")}
         print(f"{label:<10}{threads:>8}{workers:>8}{cache:>6}{med['wall_s']:>8.2f}{med['cpu_s']:>7.2f}"
-              f"{min(r['wall_s'] for r in runs):>9.2f}{runs[-1]['method']:>10}"
-              f"{med['loo_px']:>8.3f}{med['error_mm']:>8.3f}{med['error_deg']:>8.4f}")
+              f"{min(r['wall_s'] for r in runs):>9.2f}{med['detect_s']:>9.2f}{med['loo_s']:>7.2f}"
+              f"{runs[-1]['method']:>10}{med['loo_px']:>8.3f}{med['error_mm']:>8.3f}{med['error_deg']:>8.4f}")
+    print("detect_s: reading and detecting the images; loo_s: the leave-one-out folds (wall, medians); the rest "
+          "of wall_s is reading the set, the solves on all images and the checks")
     firsts = {key[0]: runs[0] for key, runs in res.items()}
     if "baseline" in firsts and "loo_all" in firsts["baseline"]:
         this, base = firsts["this"]["loo_all"], firsts["baseline"]["loo_all"]
