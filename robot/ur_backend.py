@@ -17,15 +17,24 @@ script, which kills whatever program was running.
 
 A lost link stops the arm on the controller's side. After every script upload (connect, and every
 ``moveL`` path, which re-uploads the script) the backend sets the control script's watchdog at
-WATCHDOG_HZ (``setWatchdog``: ``rtde_set_watchdog("input_int_register_0", 25, "stop")``), and a
+WATCHDOG_HZ (``setWatchdog``: ``rtde_set_watchdog("input_int_register_0", WATCHDOG_HZ, "stop")``), and a
 keep-alive thread kicks it every KICK_PERIOD_S under the client lock; while the arm moves only as long
 as the move's watch loop is alive (its heartbeat younger than HANG_TIMEOUT_S), so a hung deftrack stops
-the arm too. When deftrack dies or loses the network the kicks stop at once, and the controller stops
-the program and the arm once no kick came for 1 / WATCHDOG_HZ = 40 ms (a hang: HANG_TIMEOUT_S later). With the
-emulator's program-stop deceleration (4 m/s^2) the arm is at rest at most 40 ms + one controller tick
-(2 ms) + v / 4 m/s^2 after the last kick: <= 100 ms at any speed up to 0.2 m/s (67 ms at the default
-approach speed of 0.1 m/s, 47 ms at the cut speed of 0.02 m/s). After a lost link the move reconnects
-with a receive interface (for at most RECONNECT_TIMEOUT_S) and reports whether the arm is stopped.
+the arm too.
+
+The watchdog period is a stated budget, STALL_BUDGET_S: how long this process may go without running
+(no CPU, the interpreter held elsewhere) before the controller stops the arm. Linux gives a process
+without real-time priority no latency bound; on a shared 2-core PC a lone thread sleeping 5 ms was seen
+to wake 103 ms late (60 s, the machine's other load only) and the kick thread 209 ms late (the tests,
+the emulator and two busy loops sharing one core), so the former 0.1 s period stopped sound runs. When
+deftrack dies or loses the network the kicks stop at once, and the controller stops the program and the
+arm once no kick came for STALL_BUDGET_S (a hang: HANG_TIMEOUT_S later). With the emulator's
+program-stop deceleration (4 m/s^2) the arm is at rest at most STALL_BUDGET_S + one controller tick
+(2 ms) + v / 4 m/s^2 after the last kick: 0.30 s at 0.2 m/s (0.28 s at the default
+approach speed of 0.1 m/s, 0.26 s at the cut speed of 0.02 m/s), having gone on at most v * 0.25 s +
+v^2 / 8 m/s^2 along the checked path (26 mm at 0.1 m/s, 5 mm at 0.02 m/s). After a lost link the move
+reconnects with a receive interface (for at most RECONNECT_TIMEOUT_S) and reports whether the arm is
+stopped.
 """
 
 from __future__ import annotations
@@ -71,12 +80,18 @@ RESTING_JOINT_SPEED_RADPS = 1e-3
 STOP_WAIT_S = 2.0
 #: A blend may use at most this fraction of either neighbouring segment (the controller refuses overlaps).
 MAX_BLEND_FRACTION = 0.45
+#: How long this process may go without running before the controller stops the arm (s): the watchdog
+#: period. 2.4x the worst wake-up delay seen on a shared PC under its usual load, 1.2x the worst seen with
+#: two busy loops added on the core of the test (see the module docstring).
+STALL_BUDGET_S = 0.25
 #: Minimum kick rate the controller's watchdog enforces (Hz): no kick for 1 / WATCHDOG_HZ stops the arm.
-WATCHDOG_HZ = 10.0
-#: How often the watchdog is kicked (s): eight kicks per watchdog period leave room for a busy machine.
+WATCHDOG_HZ = 1.0 / STALL_BUDGET_S
+#: How often the watchdog is kicked (s): fifty kicks per watchdog period, so a stall, not the kick rate,
+#: is what the budget pays for.
 KICK_PERIOD_S = 0.005
-#: While the arm moves, kicks stop when the move's watch loop has not run for this long (s).
-HANG_TIMEOUT_S = 0.25
+#: While the arm moves, kicks stop when the move's watch loop has not run for this long (s): the same
+#: stall budget, for the watch loop's thread.
+HANG_TIMEOUT_S = STALL_BUDGET_S
 #: The watchdog rate while ``moveL`` uploads a new script from rest (the call holds the interpreter for
 #: tens of ms, so nothing can kick): the old program must not be stopped half way through the upload.
 UPLOAD_WATCHDOG_HZ = 1.0

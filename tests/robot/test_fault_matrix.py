@@ -4,14 +4,15 @@ emulator's record of executed motion, never from the tool's output, and the tool
 the same.
 
 The stated bound (``robot/ur_backend.py``): without kicks the controller's watchdog stops the program
-1 / WATCHDOG_HZ after the last kick, and the arm is at rest v / 4 m/s^2 (the program stop's deceleration)
-later. The controller checks once per 2 ms tick; a loaded machine may run a tick late, which the
+1 / WATCHDOG_HZ (the stall budget) after the last kick, and the arm is at rest v / 4 m/s^2 (the program
+stop's deceleration) later. The controller checks once per 2 ms tick; a loaded machine may run a tick late, which the
 record shows as a longer gap: TICK_SLACK_S allows for that, nothing else.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -22,6 +23,7 @@ import numpy as np
 import pytest
 
 from deftrack.config import Config
+from robot.arm_lock import ArmLock
 from robot.emulator.process import EmulatorProcess
 from robot.ur_backend import WATCHDOG_HZ
 
@@ -34,6 +36,9 @@ FAULT_DECEL_MPS2 = 10.0
 TICK_SLACK_S = 0.02
 #: The arm rests at most this long after the last watchdog kick (at the fastest speed of the run).
 STOP_BOUND_S = 1.0 / WATCHDOG_HZ + APPROACH_SPEED_MPS / PROGRAM_STOP_DECEL_MPS2 + TICK_SLACK_S
+#: How long after it was sent the emulator's session thread may stamp a write (s): 88 ms was seen once on
+#: this shared machine.
+STAMP_LAG_S = 0.1
 GUIDE = [sys.executable, "-c", "import sys; from deftrack.cli.guide import main; sys.exit(main())"]
 
 
@@ -155,9 +160,9 @@ def assert_stopped_by_watchdog(emulator, motion: dict, last_possible_kick_t: flo
                                                                         "connections_dropped", "motion_end")])
     assert motion["end_reason"] == "watchdog"
     # Writes sent just before the kill sit in the socket buffer until the emulator's session thread reads
-    # (and stamps) them: 88 ms later was seen once on this shared machine. A dead process sends nothing,
-    # so this only bounds that stamping lag, by one watchdog period; the stop itself is bounded below.
-    assert fired[0]["last_write_t"] <= last_possible_kick_t + 1.0 / WATCHDOG_HZ
+    # (and stamps) them. A dead process sends nothing, so this only bounds that stamping lag; the stop
+    # itself is bounded below.
+    assert fired[0]["last_write_t"] <= last_possible_kick_t + STAMP_LAG_S
     end = at_rest_end(motion)
     late_s = fired[0]["gap_s"] - 1.0 / WATCHDOG_HZ
     assert late_s >= 0.0                      # never before the watchdog period
@@ -167,8 +172,10 @@ def assert_stopped_by_watchdog(emulator, motion: dict, last_possible_kick_t: flo
 
 @pytest.mark.parametrize("phase", ["approach", "cut", "retreat"])
 def test_connection_dropped(arm, config_file, tmp_path, phase):
-    # Where the phase lies along the path: the same plan every run (same demo, same start).
-    fraction = {"approach": 0.15, "cut": 0.72, "retreat": 0.97}[phase]
+    # Where the phase lies along the path: the same plan every run (same demo, same start), about 0.39 m
+    # long: approach to 0.57, cut to 0.86, then a retreat of 0.05 m at 0.1 m/s. After the drop the arm goes
+    # on for at most 0.1 m/s * STOP_BOUND_S (30 mm), so the retreat's drop leaves 0.11 * 0.39 m = 43 mm.
+    fraction = {"approach": 0.15, "cut": 0.72, "retreat": 0.89}[phase]
     arm.inject_drop_connections(at_fraction=fraction, refuse_s=2.0)
     proc = start_guide(config_file, tmp_path)
     out, err = proc.communicate(timeout=180)
@@ -238,23 +245,48 @@ def test_safety_stop_mid_cut(arm, config_file, tmp_path, fault):
     assert fault.replace("_", " ") in record["message"], record["message"]
 
 
+def refused_after_s(config_file: Path, runs_dir: Path) -> float:
+    """Seconds a guide run takes, on this machine as loaded now, from its start to being refused the arm
+    (its lock held here): how long the first run's cut must outlast the second run's start."""
+    with ArmLock(HOST):
+        t0 = time.monotonic()
+        proc = start_guide(config_file, runs_dir)
+        _, err = proc.communicate(timeout=GUIDE_START_TIMEOUT_S)
+        elapsed_s = time.monotonic() - t0
+    assert proc.returncode == 2 and f"is in use by pid {os.getpid()}" in err, err
+    return elapsed_s
+
+
+#: The demo cut's length (0.117 m of path in its run record) and the plunge before it, at cut speed (m).
+DEMO_CUT_M, DEMO_PLUNGE_M = 0.11, 0.06
+#: The first run's cut lasts this many times the second run's measured time to refusal.
+REFUSAL_MARGIN = 2.0
+#: How long a guide run may take to start and reach the arm on a loaded machine (s).
+GUIDE_START_TIMEOUT_S = 120
+
+
+@pytest.mark.timeout(600, method="thread")
 def test_second_run_mid_cut_is_refused_and_the_first_finishes(arm, config_file, tmp_path):
-    first_dir, second_dir = tmp_path / "first", tmp_path / "second"
-    first_dir.mkdir()
-    second_dir.mkdir()
-    # A slow cut (about 28 s), so the second run reaches the arm while the first one still cuts.
-    first = start_guide(write_config(tmp_path / "slow.yaml", cut_speed_mps=0.005), first_dir)
+    first_dir, second_dir, probe_dir = tmp_path / "first", tmp_path / "second", tmp_path / "probe"
+    for folder in (first_dir, second_dir, probe_dir):
+        folder.mkdir()
+    # A cut slow enough (0.005 m/s, 22 s, or slower on a loaded machine) that the second run reaches the
+    # arm while the first one still cuts: a guide run's time to refusal is measured first, as loaded now.
+    refusal_s = refused_after_s(config_file, probe_dir)
+    cut_speed_mps = min(0.005, DEMO_CUT_M / (REFUSAL_MARGIN * refusal_s))
+    first = start_guide(write_config(tmp_path / "slow.yaml", cut_speed_mps=cut_speed_mps), first_dir)
     try:
-        wait_for(lambda: arm.state()["moving"], 120, first, "the arm moved")
+        wait_for(lambda: arm.state()["moving"], GUIDE_START_TIMEOUT_S, first, "the arm moved")
         motion = arm.motions()[0]
         lo, hi = phases(motion)["cut"]
-        wait_for(lambda: where_stopped_now(arm.motions()[0]) >= lo, 60, first, "the cut")
+        wait_for(lambda: where_stopped_now(arm.motions()[0]) >= lo, 2.0 * DEMO_PLUNGE_M / cut_speed_mps + 10.0,
+                 first, "the cut")
         second = start_guide(config_file, second_dir)
-        out2, err2 = second.communicate(timeout=120)
+        out2, err2 = second.communicate(timeout=GUIDE_START_TIMEOUT_S)
         assert first.poll() is None, ("the first run ended while the second one ran", first.communicate(),
                                       [e for e in arm.events() if e["event"] in ("watchdog", "program_stopped")])
         assert arm.motions()[0]["end_t"] is None, "the first run's cut ended before the second run was refused"
-        out1, err1 = first.communicate(timeout=120)
+        out1, err1 = first.communicate(timeout=2.0 * DEMO_CUT_M / cut_speed_mps + 60.0)
     finally:
         for proc in (first,):
             if proc.poll() is None:
