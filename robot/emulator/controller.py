@@ -66,6 +66,19 @@ READY, DONE = 1, 2
 FAULT_DECEL = 10.0
 PROGRAM_STOP_DECEL = 4.0
 PROGRAM_START_DELAY_S = 0.03
+#: RTDE output fields that never change: the emulated arm has no currents, forces or temperatures to report.
+STATIC_OUTPUTS: dict[str, object] = {
+    "target_qdd": [0.0] * 6, "target_current": [0.0] * 6, "target_moment": [0.0] * 6,
+    "actual_current": [0.0] * 6, "joint_control_output": [0.0] * 6,
+    "actual_TCP_force": [0.0] * 6, "ft_raw_wrench": [0.0] * 6, "actual_current_as_torque": [0.0] * 6,
+    "actual_current_window": [0.0] * 6, "joint_temperatures": [30.0] * 6,
+    "actual_execution_time": 0.05, "speed_scaling": 1.0, "target_speed_fraction": 1.0,
+    "actual_momentum": 0.0, "actual_main_voltage": 48.0,
+    "actual_tool_accelerometer": [0.0, 0.0, 9.81], "payload": 0.0, "payload_cog": [0.0, 0.0, 0.0],
+    "payload_inertia": [0.0] * 6, "elbow_velocity": [0.0, 0.0, 0.0],
+}
+OUT_INT_NAMES = tuple(f"output_int_register_{i}" for i in range(48))
+OUT_DOUBLE_NAMES = tuple(f"output_double_register_{i}" for i in range(48))
 MAX_SAMPLES = 200_000
 MAX_EVENTS = 10_000
 
@@ -188,6 +201,8 @@ class Controller:
         self._stopping_for: str = ""
         self._last_tick_t = 0.0
         self.outputs: dict[str, object] = {}
+        self._elbow_pose: list[float] = []     # the TCP pose the elbow position below was computed for
+        self._elbow: list[float] = []
         self._publish(0.0)
 
     # ---- time, records -------------------------------------------------------------------------------
@@ -213,10 +228,12 @@ class Controller:
     def _set_out_int(self, i: int, value: int) -> None:
         self.out_int[i + self.reg_offset] = int(value)
 
-    def set_inputs(self, values: dict[str, object]) -> None:
-        # The write time is taken on arrival, before the lock: a tick thread that holds the lock for
-        # a while on a busy machine must not make a timely write look late to the watchdog.
-        now = self.now()
+    def set_inputs(self, values: dict[str, object], arrival_t: float | None = None) -> None:
+        """Apply an RTDE input package that arrived at controller time ``arrival_t`` (s; now if None)."""
+        # The write time is the arrival (the kernel's, from the session), taken before the lock: a tick
+        # thread that holds the lock for a while on a busy machine must not make a timely write look late
+        # to the watchdog.
+        now = self.now() if arrival_t is None else min(arrival_t, self.now())
         for name in values:
             self.input_t[name] = now
         with self.lock:
@@ -469,7 +486,9 @@ class Controller:
         point, _, index = run.sample(now - motion.run_start_t)
         q_prev, pose_prev = self.q.copy(), self.pose.copy()
         if run.kind == "l":
-            q = self.arm.ik_tcp(pose_vector_to_matrix(point), self.q)
+            # The joints extrapolated at their last speed start the solve within micrometres of it.
+            q_guess = self.q + self.qd * (now - self._last_tick_t)
+            q = self.arm.ik_tcp(pose_vector_to_matrix(point), self.q, q_guess)
             if q is None:
                 # As on the real controller, an unreachable pose halts the program where the arm is.
                 self.event("ik_failed", pose=[float(v) for v in point])
@@ -630,37 +649,33 @@ class Controller:
                 time.sleep(0)               # but let the session threads take the lock in between
 
     def _publish(self, now: float) -> None:
+        # Once per tick (500 Hz): only what changes is built here, the rest is STATIC_OUTPUTS, so that the
+        # tick leaves time (and the interpreter) to the RTDE session threads.
         powered = self.robot_mode in (RobotMode.IDLE, RobotMode.RUNNING, RobotMode.POWER_ON)
         playing = self.runtime_state == RuntimeState.PLAYING
-        T_base_flange = pose_vector_to_matrix(self.pose) @ self.arm.T_tcp_flange
-        out: dict[str, object] = {
+        q, qd = np.asarray(self.q, dtype=float).tolist(), np.asarray(self.qd, dtype=float).tolist()
+        pose, speed = np.asarray(self.pose, dtype=float).tolist(), np.asarray(self.tcp_speed, dtype=float).tolist()
+        if pose != self._elbow_pose:
+            T_base_flange = pose_vector_to_matrix(pose) @ self.arm.T_tcp_flange
+            self._elbow_pose, self._elbow = pose, (T_base_flange[:3, 3] * 0.5).tolist()
+        out: dict[str, object] = dict(STATIC_OUTPUTS)
+        out.update({
             "timestamp": now,
-            "target_q": list(self.q), "actual_q": list(self.q),
-            "target_qd": list(self.qd), "actual_qd": list(self.qd),
-            "target_qdd": [0.0] * 6, "target_current": [0.0] * 6, "target_moment": [0.0] * 6,
-            "actual_current": [0.0] * 6, "joint_control_output": [0.0] * 6,
-            "actual_TCP_pose": list(self.pose), "target_TCP_pose": list(self.pose),
-            "actual_TCP_speed": list(self.tcp_speed), "target_TCP_speed": list(self.tcp_speed),
-            "actual_TCP_force": [0.0] * 6, "ft_raw_wrench": [0.0] * 6, "actual_current_as_torque": [0.0] * 6,
-            "actual_current_window": [0.0] * 6,
-            "tcp_offset": list(matrix_to_pose_vector(self.arm.T_flange_tcp)),
-            "joint_temperatures": [30.0] * 6, "actual_joint_voltage": [48.0 if powered else 0.0] * 6,
+            "target_q": q, "actual_q": q, "target_qd": qd, "actual_qd": qd,
+            "actual_TCP_pose": pose, "target_TCP_pose": pose, "actual_TCP_speed": speed, "target_TCP_speed": speed,
+            "tcp_offset": self.arm.tcp_offset,
+            "actual_joint_voltage": [48.0 if powered else 0.0] * 6,
             "joint_mode": [JOINT_RUNNING_MODE if powered else JOINT_POWER_OFF_MODE] * 6,
             "robot_mode": self.robot_mode, "safety_mode": self.safety_mode, "safety_status": self.safety_mode,
             "runtime_state": self.runtime_state,
             "robot_status_bits": int((RobotStatusBits.POWER_ON if powered else 0)
                                      | (RobotStatusBits.PROGRAM_RUNNING if playing else 0)),
             "safety_status_bits": int(self.safety_bits),
-            "actual_execution_time": 0.05, "speed_scaling": 1.0, "target_speed_fraction": 1.0,
-            "actual_momentum": 0.0, "actual_main_voltage": 48.0, "actual_robot_voltage": 48.0 if powered else 0.0,
-            "actual_robot_current": 0.5 if powered else 0.0,
-            "actual_tool_accelerometer": [0.0, 0.0, 9.81], "payload": 0.0, "payload_cog": [0.0, 0.0, 0.0],
-            "payload_inertia": [0.0] * 6,
-            "elbow_position": list(T_base_flange[:3, 3] * 0.5), "elbow_velocity": [0.0, 0.0, 0.0],
-        }
-        for i in range(48):
-            out[f"output_int_register_{i}"] = self.out_int[i]
-            out[f"output_double_register_{i}"] = self.out_double[i]
+            "actual_robot_voltage": 48.0 if powered else 0.0, "actual_robot_current": 0.5 if powered else 0.0,
+            "elbow_position": self._elbow,
+        })
+        out.update(zip(OUT_INT_NAMES, self.out_int, strict=True))
+        out.update(zip(OUT_DOUBLE_NAMES, self.out_double, strict=True))
         self.outputs = out
 
     # ---- reports --------------------------------------------------------------------------------------------

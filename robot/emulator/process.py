@@ -42,6 +42,13 @@ def _die_with_parent() -> None:
         pass
 
 
+#: How long :meth:`EmulatorProcess.start` waits for the child to listen (s). Its start (the interpreter,
+#: numpy, Pinocchio) takes 2-3.5 s on this 2-core machine under its usual load and was seen to take over
+#: 10 s with two busy loops on its core. A child that cannot start exits and is reported at once, so this
+#: only bounds a child that hangs.
+START_TIMEOUT_S = 60.0
+
+
 class EmulatorError(RobotError):
     """The emulator did not start, or its control channel refused a request."""
 
@@ -62,7 +69,7 @@ class EmulatorProcess:
     def __init__(self, host: str = "127.0.0.2", model: str = "ur5e",
                  start_joints: Sequence[float] | None = None, tcp_offset: Sequence[float] | None = None,
                  control_port: int = CONTROL_PORT, power_off: bool = False, local_control: bool = False,
-                 start_timeout_s: float = 10.0, log_level: str = "WARNING") -> None:
+                 start_timeout_s: float = START_TIMEOUT_S, log_level: str = "WARNING") -> None:
         self.host = host
         self.control_port = control_port
         self.start_timeout_s = start_timeout_s

@@ -17,6 +17,42 @@ from robot.ur_protocol import RTDE_PROTOCOL_VERSION, RtdeMessage, pack_message, 
 
 #: The stream never runs slower or faster than this, whatever frequency the client asks for (Hz).
 MIN_STREAM_HZ, MAX_STREAM_HZ = 1.0, 500.0
+#: Linux's SO_TIMESTAMPNS (asm-generic value, x86-64 and arm64; the socket module does not name it) and
+#: the ``struct timespec`` it delivers.
+SO_TIMESTAMPNS = 35
+TIMESPEC = struct.Struct("@ll")
+
+
+class StampedReader:
+    """``recv`` on a client's socket that also keeps the kernel's arrival time of the bytes it returned
+    (SO_TIMESTAMPNS, CLOCK_REALTIME), so an input is dated when it reached this machine, not when this
+    emulator's session thread, late on a busy machine, got round to reading it. Where the option is
+    missing the time stays None and the input is dated when read."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.arrival_real_s: float | None = None
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self._stamped = True
+        except OSError:
+            self._stamped = False
+
+    def recv(self, n: int) -> bytes:
+        if not self._stamped:
+            return self.sock.recv(n)
+        data, ancdata, _, _ = self.sock.recvmsg(n, socket.CMSG_SPACE(TIMESPEC.size))
+        for level, kind, payload in ancdata:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= TIMESPEC.size:
+                sec, nsec = TIMESPEC.unpack_from(payload)
+                self.arrival_real_s = sec + nsec * 1e-9
+        return data
+
+    def arrival_t(self, controller: Controller) -> float | None:
+        """Controller time (s) at which the last bytes read arrived, or None where not known."""
+        if self.arrival_real_s is None:
+            return None
+        return controller.now() - (time.time() - self.arrival_real_s)
 
 
 @dataclass(frozen=True)
@@ -38,6 +74,7 @@ class RtdeSession:
 
     def __init__(self, sock: socket.socket, controller: Controller, stop_event: threading.Event) -> None:
         self.sock = sock
+        self.reader = StampedReader(sock)
         self.controller = controller
         self.stop_event = stop_event
         self._send_lock = threading.Lock()
@@ -58,7 +95,7 @@ class RtdeSession:
     def serve(self) -> None:
         try:
             while True:
-                message = read_message(self.sock, keep_waiting=lambda: not self.stop_event.is_set())
+                message = read_message(self.reader, keep_waiting=lambda: not self.stop_event.is_set())  # type: ignore[arg-type]
                 if message is None:
                     return
                 msg_type, payload = message
@@ -128,7 +165,8 @@ class RtdeSession:
         recipe = self._inputs.get(payload[0])
         if recipe is not None:
             flat = recipe.fmt.unpack(payload[: recipe.fmt.size])[1:]
-            self.controller.set_inputs(dict(zip(recipe.names, rp.unflatten(flat, recipe.types), strict=True)))
+            self.controller.set_inputs(dict(zip(recipe.names, rp.unflatten(flat, recipe.types), strict=True)),
+                                       self.reader.arrival_t(self.controller))
 
     def _stream(self, recipe: Recipe, hz: float) -> None:
         """Send the output recipe's values at ``hz`` until paused, closed or stopped."""

@@ -256,7 +256,7 @@ def test_sigterm_exits_cleanly_and_bad_arguments_are_reported():
 
 def test_second_emulator_on_a_busy_address_fails_with_a_clear_error(emulator):
     with pytest.raises(EmulatorError, match="cannot listen on 127.0.0.11"):
-        EmulatorProcess(host=HOST, start_timeout_s=5).start()
+        EmulatorProcess(host=HOST).start()
 
 
 def test_watchdog_stops_the_program_and_the_arm_when_kicks_stop(emulator, clients):
