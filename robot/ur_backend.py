@@ -24,17 +24,21 @@ the arm too.
 
 The watchdog period is a stated budget, STALL_BUDGET_S: how long this process may go without running
 (no CPU, the interpreter held elsewhere) before the controller stops the arm. Linux gives a process
-without real-time priority no latency bound; on a shared 2-core PC a lone thread sleeping 5 ms was seen
-to wake 103 ms late (60 s, the machine's other load only) and the kick thread 209 ms late (the tests,
-the emulator and two busy loops sharing one core), so the former 0.1 s period stopped sound runs. When
-deftrack dies or loses the network the kicks stop at once, and the controller stops the program and the
-arm once no kick came for STALL_BUDGET_S (a hang: HANG_TIMEOUT_S later). With the emulator's
-program-stop deceleration (4 m/s^2) the arm is at rest at most STALL_BUDGET_S + one controller tick
-(2 ms) + v / 4 m/s^2 after the last kick: 0.30 s at 0.2 m/s (0.28 s at the default
-approach speed of 0.1 m/s, 0.26 s at the cut speed of 0.02 m/s), having gone on at most v * 0.25 s +
-v^2 / 8 m/s^2 along the checked path (26 mm at 0.1 m/s, 5 mm at 0.02 m/s). After a lost link the move
-reconnects with a receive interface (for at most RECONNECT_TIMEOUT_S) and reports whether the arm is
-stopped.
+without real-time priority no latency bound. On a shared 2-core PC a lone thread sleeping 5 ms woke up
+to 103 ms late in 60 s under the machine's usual load; with the test, the emulator and two busy loops on
+one core the kick thread went 209 ms without a kick (it woke up to 170 ms late with no lock held), and a
+lone thread once woke 416 ms late. The former 0.1 s period stopped sound runs so. When deftrack dies or
+loses the network the kicks stop at once, and the controller stops the program and the arm once no kick
+came for STALL_BUDGET_S (a hang: HANG_TIMEOUT_S later). With the emulator's program-stop deceleration
+(4 m/s^2) the arm is at rest at most STALL_BUDGET_S + one controller tick (2 ms) + v / 4 m/s^2 after the
+last kick: 0.30 s at 0.2 m/s, 0.28 s at the default approach speed of 0.1 m/s, 0.26 s at the cut speed
+of 0.02 m/s, having gone on at most v * 0.25 s + v^2 / 8 m/s^2 along the checked path (26 mm at 0.1 m/s,
+5 mm at 0.02 m/s). After a lost link the move reconnects with a receive interface (for at most
+RECONNECT_TIMEOUT_S) and reports whether the arm is stopped.
+
+Not covered: ``moveL`` / ``movePath`` upload the path's script and start the move in one call, and that
+new script has no watchdog until the ``setWatchdog`` sent after the call returns (15-130 ms later in the
+emulator's record): a death in that window leaves the path running.
 """
 
 from __future__ import annotations
@@ -81,8 +85,8 @@ STOP_WAIT_S = 2.0
 #: A blend may use at most this fraction of either neighbouring segment (the controller refuses overlaps).
 MAX_BLEND_FRACTION = 0.45
 #: How long this process may go without running before the controller stops the arm (s): the watchdog
-#: period. 2.4x the worst wake-up delay seen on a shared PC under its usual load, 1.2x the worst seen with
-#: two busy loops added on the core of the test (see the module docstring).
+#: period: 2.4x the worst wake-up delay seen on a shared PC under its usual load, 1.2x the longest kick gap
+#: seen with two busy loops added on the core of the test (see the module docstring).
 STALL_BUDGET_S = 0.25
 #: Minimum kick rate the controller's watchdog enforces (Hz): no kick for 1 / WATCHDOG_HZ stops the arm.
 WATCHDOG_HZ = 1.0 / STALL_BUDGET_S

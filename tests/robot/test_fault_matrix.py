@@ -40,6 +40,10 @@ STOP_BOUND_S = 1.0 / WATCHDOG_HZ + APPROACH_SPEED_MPS / PROGRAM_STOP_DECEL_MPS2 
 #: this shared machine.
 STAMP_LAG_S = 0.1
 GUIDE = [sys.executable, "-c", "import sys; from deftrack.cli.guide import main; sys.exit(main())"]
+#: The same, loaded first: it says "loaded" and waits for a line on standard input before it runs, so that
+#: its start (tens of seconds on a loaded machine) is over before the moment that matters.
+GUIDE_LOADED = [sys.executable, "-c", "import sys; from deftrack.cli.guide import main; print('loaded', flush=True); "
+                "sys.stdin.readline(); sys.exit(main())"]
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +82,21 @@ def start_guide(config_file: Path, runs_dir: Path) -> subprocess.Popen:
     return subprocess.Popen([*GUIDE, "demo", "--config", str(config_file), "--robot", "ur", "--host", HOST,
                              "--execute", "--yes", "--runs-dir", str(runs_dir)],
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def start_loaded_guide(config_file: Path, runs_dir: Path) -> subprocess.Popen:
+    """A guide run with its modules loaded, waiting: :func:`go` starts it."""
+    proc = subprocess.Popen([*GUIDE_LOADED, "demo", "--config", str(config_file), "--robot", "ur", "--host", HOST,
+                             "--execute", "--yes", "--runs-dir", str(runs_dir)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()   # bounded by the test's timeout
+    assert line.strip() == "loaded", (line, proc.poll())
+    return proc
+
+
+def go(proc: subprocess.Popen) -> None:
+    proc.stdin.write("\n")
+    proc.stdin.flush()
 
 
 def wait_for(predicate, timeout_s: float, proc: subprocess.Popen | None = None, what: str = ""):
@@ -246,11 +265,12 @@ def test_safety_stop_mid_cut(arm, config_file, tmp_path, fault):
 
 
 def refused_after_s(config_file: Path, runs_dir: Path) -> float:
-    """Seconds a guide run takes, on this machine as loaded now, from its start to being refused the arm
-    (its lock held here): how long the first run's cut must outlast the second run's start."""
+    """Seconds a loaded guide run takes, on this machine as loaded now, from :func:`go` to being refused
+    the arm (its lock held here): how long the first run's cut must outlast the second run's start."""
+    proc = start_loaded_guide(config_file, runs_dir)
     with ArmLock(HOST):
         t0 = time.monotonic()
-        proc = start_guide(config_file, runs_dir)
+        go(proc)
         _, err = proc.communicate(timeout=GUIDE_START_TIMEOUT_S)
         elapsed_s = time.monotonic() - t0
     assert proc.returncode == 2 and f"is in use by pid {os.getpid()}" in err, err
@@ -259,8 +279,9 @@ def refused_after_s(config_file: Path, runs_dir: Path) -> float:
 
 #: The demo cut's length (0.117 m of path in its run record) and the plunge before it, at cut speed (m).
 DEMO_CUT_M, DEMO_PLUNGE_M = 0.11, 0.06
-#: The first run's cut lasts this many times the second run's measured time to refusal.
-REFUSAL_MARGIN = 2.0
+#: The first run's cut lasts this many times the second run's measured time to refusal (the second one
+#: runs beside the first run and the moving arm, the measured one beside an idle emulator).
+REFUSAL_MARGIN = 3.0
 #: How long a guide run may take to start and reach the arm on a loaded machine (s).
 GUIDE_START_TIMEOUT_S = 120
 
@@ -271,9 +292,11 @@ def test_second_run_mid_cut_is_refused_and_the_first_finishes(arm, config_file, 
     for folder in (first_dir, second_dir, probe_dir):
         folder.mkdir()
     # A cut slow enough (0.005 m/s, 22 s, or slower on a loaded machine) that the second run reaches the
-    # arm while the first one still cuts: a guide run's time to refusal is measured first, as loaded now.
+    # arm while the first one still cuts: a loaded guide run's time to refusal is measured first, as the
+    # machine is loaded now, and the second run is loaded before the cut and started at its start.
     refusal_s = refused_after_s(config_file, probe_dir)
     cut_speed_mps = min(0.005, DEMO_CUT_M / (REFUSAL_MARGIN * refusal_s))
+    second = start_loaded_guide(config_file, second_dir)
     first = start_guide(write_config(tmp_path / "slow.yaml", cut_speed_mps=cut_speed_mps), first_dir)
     try:
         wait_for(lambda: arm.state()["moving"], GUIDE_START_TIMEOUT_S, first, "the arm moved")
@@ -281,14 +304,14 @@ def test_second_run_mid_cut_is_refused_and_the_first_finishes(arm, config_file, 
         lo, hi = phases(motion)["cut"]
         wait_for(lambda: where_stopped_now(arm.motions()[0]) >= lo, 2.0 * DEMO_PLUNGE_M / cut_speed_mps + 10.0,
                  first, "the cut")
-        second = start_guide(config_file, second_dir)
+        go(second)
         out2, err2 = second.communicate(timeout=GUIDE_START_TIMEOUT_S)
         assert first.poll() is None, ("the first run ended while the second one ran", first.communicate(),
                                       [e for e in arm.events() if e["event"] in ("watchdog", "program_stopped")])
         assert arm.motions()[0]["end_t"] is None, "the first run's cut ended before the second run was refused"
         out1, err1 = first.communicate(timeout=2.0 * DEMO_CUT_M / cut_speed_mps + 60.0)
     finally:
-        for proc in (first,):
+        for proc in (first, second):
             if proc.poll() is None:
                 proc.kill()
     assert second.returncode == 2, (out2, err2)
