@@ -1,11 +1,12 @@
 """Algorithm 1: find the white object and its area of interest (AOI).
 
-Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated copy
-(about 160 px wide), clean it with morphology, take the connected components above ``min_area_px``,
-pick the target, then redo the threshold at full resolution inside the target's box only. White parts
-within about four coarse pixels of each other count as one object (a shaded groove must not cut it apart).
-The AOI mask is the convex hull of the target's white pixels, eroded by ``edge_erode_px`` to drop
-flying pixels at the outline, and restricted to pixels with valid depth.
+Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated view
+(about 160 px wide; the HSV test is one compiled pass, ``kernels.white_mask``), clean it with
+morphology, take the connected components above ``min_area_px``, pick the target, then redo the
+threshold at full resolution inside the target's box only. White parts within about four coarse
+pixels of each other count as one object (a shaded groove must not cut it apart). The AOI mask is the
+convex hull of the target's white pixels, eroded by ``edge_erode_px`` to drop flying pixels at the
+outline, and restricted to pixels with valid depth.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from deftrack.tracker import kernels
 from deftrack.tracker.config import DetectionConfig
 
 #: Width of the decimated image the coarse detection runs on (pixels).
@@ -47,8 +49,10 @@ def _kernel(size_px: int) -> np.ndarray | None:
 
 
 def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int, close: bool = True) -> np.ndarray:
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
-    mask = cv2.inRange(hsv, cfg.hsv_low, cfg.hsv_high)
+    """(h, w) uint8 0 / 255: the (h, w, 3) RGB pixels (any strides) within the HSV range, opened (and
+    closed) with an ellipse of ``kernel_px``."""
+    dlo, dhi, check_h = kernels.white_tables(tuple(cfg.hsv_low), tuple(cfg.hsv_high))
+    mask = kernels.white_mask(rgb, dlo, dhi, check_h, cfg.hsv_low[0], cfg.hsv_high[0], kernels.HSV_HDIV)
     k = _kernel(kernel_px)
     if k is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
@@ -68,9 +72,9 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     if step == 1:
         small = color_rgb
     elif ws * step == W and hs * step == H:
-        # Nearest-neighbour decimation by a whole factor is every step-th pixel: a strided copy of those
-        # alone, where cv2.resize costs about as much as a pass over the whole frame.
-        small = np.ascontiguousarray(color_rgb[::step, ::step])
+        # Nearest-neighbour decimation by a whole factor is every step-th pixel: the white test reads a
+        # strided view of those alone (cv2.resize costs about as much as a pass over the whole frame).
+        small = color_rgb[::step, ::step]
     else:
         small = cv2.resize(color_rgb, (ws, hs), interpolation=cv2.INTER_NEAREST)
     sx, sy = W / ws, H / hs

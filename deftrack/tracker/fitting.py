@@ -5,7 +5,7 @@ with more of them, i.e. the one that crosses the groove on more scan lines: rows
 within about 45 degrees of the image's vertical, columns otherwise. ``scan`` in the config can force
 either. Each scan line gives at most one maximum (sub-pixel: the centroid of the part of its peak above
 half the peak's height, near the deepest pixel and over a wide groove's whole bottom, see
-``peak_centroid``), and only where the line rises again on both sides (a groove, not a wall).
+``scan_maxima``), and only where the line rises again on both sides (a groove, not a wall).
 
 Fitting works in scan coordinates: ``t`` = the scan line's index (row v, or column u), ``s`` = the
 position of the maximum along it. The errors of a maximum are along its scan line, so fitting
@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 from scipy.interpolate import make_smoothing_spline
 
+from deftrack.tracker import kernels
 from deftrack.tracker.config import TrackerConfig
 
 #: Residual scale floor for the curve criterion (sub-pixel maxima wobble by about this much), and the
@@ -146,78 +147,25 @@ def scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m
     side wall seen at the AOI's edge (which only falls away). Of a tall AOI only every ``stride``-th
     scan line is used, at most ``MAX_SCAN_LINES`` of them: plenty for the fit, and the output line is
     sampled from the fitted curve on every scan line anyway.
+
+    The position along the line is sub-pixel: the centroid of the part of the peak above half its
+    height, over ``half_window_px`` either side of the deepest pixel and the contiguous run around it
+    that lies above ``PEAK_RUN_LEVEL`` x the peak (a wide groove's bottom, flat within the depth's
+    quantisation: its deepest pixel lies anywhere on that plateau), followed up to
+    ``PEAK_RUN_MAX_FACTOR`` x the half window each side. One compiled pass (``kernels.scan_maxima``).
     """
-    d_all = defo if scan == "rows" else defo.T
-    stride = -(-d_all.shape[0] // MAX_SCAN_LINES)
-    d = d_all[::stride]
-    valid = d > -1.0
-    n_lines = int(np.count_nonzero(valid.any(axis=1)))
-    low = valid & (d < floor_m)
-    n = d.shape[1]
-    first_low = np.where(low.any(axis=1), low.argmax(axis=1), n)
-    last_low = n - 1 - low[:, ::-1].argmax(axis=1)
-    pos = np.arange(n)[None, :]
-    interior = (pos > first_low[:, None]) & (pos < last_low[:, None])
-    dd = np.where(interior, d, np.float32(-1.0))
-    idx = dd.argmax(axis=1)
-    rows = np.arange(d.shape[0])
-    peak = dd[rows, idx]
-    keep = peak >= floor_m
-    rows, idx, peak = rows[keep], idx[keep], peak[keep]
-    sub = peak_centroid(d, rows, idx, peak, half_window_px)
+    d = defo if scan == "rows" else defo.T
+    stride = -(-d.shape[0] // MAX_SCAN_LINES)
+    rows, sub, peak, n_lines = kernels.scan_maxima(d, stride, float(floor_m), int(half_window_px),
+                                                   PEAK_RUN_LEVEL, PEAK_RUN_MAX_FACTOR)
     x0, y0 = origin_px
     t0, s0 = (y0, x0) if scan == "rows" else (x0, y0)
-    return ScanMaxima(scan, (rows * stride).astype(np.float64) + t0, sub.astype(np.float64) + s0,
-                      peak.astype(np.float64), n_lines, stride)
+    return ScanMaxima(scan, (rows * stride).astype(np.float64) + t0, sub + s0, peak, int(n_lines), stride)
 
 
-#: The sub-pixel peak also takes in the contiguous run of positions at least this share of the peak deep
-#: (a wide groove's bottom, flat within the depth's quantisation: its deepest pixel lies anywhere on that
-#: plateau, several pixels from the middle), up to ``PEAK_RUN_MAX_FACTOR`` x the half window each side.
+#: See ``scan_maxima``: the run's level as a share of the peak, and how far it is followed (half windows).
 PEAK_RUN_LEVEL = 0.8
 PEAK_RUN_MAX_FACTOR = 8
-
-
-def peak_centroid(d: np.ndarray, rows: np.ndarray, idx: np.ndarray, peak: np.ndarray,
-                  half_window_px: int) -> np.ndarray:
-    """(K,) sub-pixel position along each scan line ``d[rows]`` ((K,) rows of (n_t, n) ``d``) of the peak
-    at ``idx`` (K,) of height ``peak`` (K,): the centroid of the part of the peak above half its height,
-    over ``half_window_px`` either side of ``idx`` and the contiguous run around ``idx`` that lies above
-    ``PEAK_RUN_LEVEL`` x the peak (whichever reaches further), positions in ``d``'s columns."""
-    k = half_window_px
-    out, todo = _window_centroid(d, rows, idx, peak, k, k)
-    # Only the scan lines whose run reaches the window's edge (a wide groove's) pay for a wider window.
-    for big in (3 * k, PEAK_RUN_MAX_FACTOR * k):
-        if not todo.any():
-            break
-        sel = np.flatnonzero(todo)
-        out[sel], reach = _window_centroid(d, rows[sel], idx[sel], peak[sel], k, big)
-        todo = np.zeros_like(todo)
-        todo[sel] = reach
-    return out
-
-
-def _window_centroid(d: np.ndarray, rows: np.ndarray, idx: np.ndarray, peak: np.ndarray, k: int,
-                     big: int) -> tuple[np.ndarray, np.ndarray]:
-    """``peak_centroid`` with the run followed at most ``big`` >= ``k`` positions either side, and (K,)
-    bool: the run reaches that far (a wider window might see more of it)."""
-    n = d.shape[1]
-    offs = np.arange(-big, big + 1)
-    pos = idx[:, None] + offs[None, :]
-    inside = (pos >= 0) & (pos < n)
-    vals = d[rows[:, None], clamp(pos, 0, n - 1)]
-    above = inside & (vals >= (PEAK_RUN_LEVEL * peak)[:, None])
-    if big > k:
-        run = np.empty_like(above)
-        run[:, big:] = np.logical_and.accumulate(above[:, big:], axis=1)
-        run[:, :big + 1] = np.logical_and.accumulate(above[:, big::-1], axis=1)[:, ::-1]
-        reach = run[:, 0] | run[:, -1]
-        run[:, big - k:big + k + 1] = True
-        inside &= run
-    else:
-        reach = above[:, 0] | above[:, -1]
-    wts = np.where(inside, np.maximum(vals - 0.5 * peak[:, None], 0.0), 0.0)
-    return (wts * pos).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12), reach
 
 
 def best_scan_maxima(defo: np.ndarray, origin_px: tuple[int, int], scan: str, floor_m: float,

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from deftrack.tracker import kernels
 from deftrack.tracker.fitting import median_of, ransac_rounds_needed
 
 #: Points the surface fit uses (subsampled on a grid), and the subset RANSAC scores hypotheses on.
@@ -511,34 +512,21 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
 def deformation_map(z_m: np.ndarray, valid: np.ndarray, xn: np.ndarray, yn: np.ndarray,
                     surface: Surface, depth_scale_m: float = 1.0) -> np.ndarray:
     """(h, w) float32 distance below the surface along its reference normal (metres, deeper = positive),
-    3x3-smoothed over valid pixels only; -1 where there is no valid pixel in reach.
+    3x3-smoothed over valid pixels only; -1 where the pixel is not valid. One compiled pass
+    (``kernels.deformation_map``).
 
     z_m: (h, w) depth, in units of ``depth_scale_m`` metres (float32 metres, or the raw uint16 depth with
-    its scale); valid: (h, w) bool; xn / yn broadcast to (h, w).
+    its scale); valid: (h, w) bool; xn (1, w) or (h, w), yn (h, 1) or (h, w), float32.
     """
     R, c = surface.R_camera_surface, surface.coef
     o = surface.origin_camera_m @ R  # the origin's (p, q, h) seen from the camera centre
-    scale = np.float32(depth_scale_m)
     # below = height(p, q) - h with (p, q, h) = z * (R^T ray) - o: the plane part is one linear function
-    # of the ray times z plus a constant; a dome adds the quadratic terms.
+    # of the ray times z plus a constant; a dome adds the quadratic terms. The scale enters as float32,
+    # the precision the map is computed in.
     lin = c[1] * R[:, 0] + c[2] * R[:, 1] - R[:, 2]
     const = c[0] - c[1] * o[0] - c[2] * o[1] + o[2]
-    f = np.float32
-    # One (h, w) float32 buffer carries the plane part: the map is the tracker's largest array.
-    dv = np.add(f(lin[0] * scale) * xn, f(lin[1] * scale) * yn + f(lin[2] * scale), dtype=np.float32)
-    np.multiply(dv, z_m, out=dv, casting="unsafe")
-    dv += f(const)
-    if surface.kind == "dome":
-        zs = z_m.astype(np.float32) * scale
-        p = (f(R[0, 0]) * xn + (f(R[1, 0]) * yn + f(R[2, 0]))) * zs - f(o[0])
-        q = (f(R[0, 1]) * xn + (f(R[1, 1]) * yn + f(R[2, 1]))) * zs - f(o[1])
-        dv += (f(c[3]) * p + f(c[4]) * q) * p + f(c[5]) * q * q
-    vf = valid.view(np.uint8)
-    np.multiply(dv, vf, out=dv, casting="unsafe")
-    num = cv2.blur(dv, (3, 3), dst=dv)
-    den = cv2.boxFilter(vf, cv2.CV_32F, (3, 3))
-    # A zero count only occurs at an invalid pixel, which is set to -1 below: no guard against it needed
-    # (cv2.divide gives inf/nan there without numpy's warning).
-    cv2.divide(num, den, dst=num)
-    np.copyto(num, np.float32(-1.0), where=~valid)
-    return num
+    h, w = z_m.shape
+    xn2 = np.ascontiguousarray(xn, dtype=np.float32).reshape(-1, w)
+    yn2 = np.ascontiguousarray(yn, dtype=np.float32).reshape(h, -1)
+    return kernels.deformation_map(z_m, valid, xn2, yn2, lin, float(const), surface.kind == "dome", R, o, c,
+                                   float(np.float32(depth_scale_m)))

@@ -26,6 +26,7 @@ import numpy as np
 from deftrack.core.camera_model import deproject_pixels, pixel_rays
 from deftrack.core.errors import DeftrackError
 from deftrack.core.frames import Intrinsics, RGBDFrame
+from deftrack.tracker import kernels
 from deftrack.tracker.config import DetectionConfig, TrackerConfig
 from deftrack.tracker.detection import Detection, detect_object
 from deftrack.tracker.fitting import (
@@ -376,6 +377,8 @@ class Tracker:
         self._smoother = LineSmoother(tracker_cfg.smoothing_alpha, tracker_cfg.max_jump_px)
         self._events = EventHysteresis(tracker_cfg.appear_frames, tracker_cfg.disappear_frames)
         self._state = _State()
+        # The compiled kernels load (or compile) now, not on the first frame.
+        kernels.warm_up()
 
     @property
     def present(self) -> bool:

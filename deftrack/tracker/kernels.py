@@ -1,0 +1,265 @@
+"""Compiled per-pixel and per-scan-line kernels of the tracker (numba, cached on disk).
+
+Each kernel fuses what were several numpy/OpenCV passes over the object's box: on the few hundred
+thousand pixels of one box, the per-call overhead of each small numpy call and the memory traffic of
+each intermediate array cost more than the arithmetic. ``warm_up()`` loads (or compiles) every kernel
+for the argument types the tracker passes, so that cost lands before the first frame, not on it.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import numba
+import numpy as np
+
+# Division by zero gives inf/nan as in numpy (no per-division check that would stop the loops from
+# vectorising): the kernels never keep such a value.
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+#: OpenCV's fixed-point tables for 8-bit RGB -> HSV (hsv_shift = 12; H in 0..179).
+_HSV_SHIFT = 12
+HSV_SDIV = np.array([0] + [int(np.rint((255 << _HSV_SHIFT) / i)) for i in range(1, 256)], dtype=np.int64)
+HSV_HDIV = np.array([0] + [int(np.rint((180 << _HSV_SHIFT) / (6.0 * i))) for i in range(1, 256)], dtype=np.int64)
+#: The largest hue OpenCV's 8-bit conversion gives (a hue range from 0 to this tests nothing).
+HSV_H_MAX = 179
+
+
+@functools.lru_cache(maxsize=8)
+def white_tables(lo: tuple[int, int, int], hi: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, bool]:
+    """For the HSV range [lo, hi]: (256,) int64 ``dlo`` / ``dhi`` per V = max(R, G, B): a pixel's V and S
+    lie in range exactly when its max - min lies in [dlo[V], dhi[V]] (S grows with it at a fixed V; an
+    empty range where V itself is out of range), and whether the hue needs testing at all."""
+    v = np.arange(256)[:, None]
+    diff = np.arange(256)[None, :]
+    s = (diff * HSV_SDIV[v] + (1 << (_HSV_SHIFT - 1))) >> _HSV_SHIFT
+    ok = (diff <= v) & (s >= lo[1]) & (s <= hi[1]) & (v >= lo[2]) & (v <= hi[2])
+    dlo = np.where(ok.any(axis=1), ok.argmax(axis=1), 256).astype(np.int64)
+    dhi = np.where(ok.any(axis=1), 255 - ok[:, ::-1].argmax(axis=1), -1).astype(np.int64)
+    # S is monotonic in the difference, so the allowed differences are one run per V.
+    assert all(ok[i, dlo[i]:dhi[i] + 1].all() for i in range(256) if dhi[i] >= 0)
+    return dlo, dhi, not (lo[0] <= 0 and hi[0] >= HSV_H_MAX)
+
+
+@numba.njit(**_JIT)
+def white_mask(rgb, dlo, dhi, check_h, h_lo, h_hi, hdiv):  # pragma: no cover - compiled
+    """(h, w) uint8 255 where the (h, w, 3) uint8 RGB pixel's HSV (OpenCV's 8-bit conversion, H 0-179)
+    lies within the range that ``white_tables`` gave ``dlo`` / ``dhi`` / ``check_h`` for (and, when
+    ``check_h``, H within [h_lo, h_hi]), else 0: ``cv2.inRange(cv2.cvtColor(rgb, COLOR_RGB2HSV), lo, hi)``
+    in one pass, with no HSV image. ``hdiv``: ``HSV_HDIV``."""
+    h, w = rgb.shape[0], rgb.shape[1]
+    out = np.empty((h, w), dtype=np.uint8)
+    half = 1 << (_HSV_SHIFT - 1)
+    for y in range(h):
+        for x in range(w):
+            r = np.int64(rgb[y, x, 0])
+            g = np.int64(rgb[y, x, 1])
+            b = np.int64(rgb[y, x, 2])
+            v = max(r, max(g, b))
+            diff = v - min(r, min(g, b))
+            ok = (diff >= dlo[v]) & (diff <= dhi[v])
+            if ok and check_h:
+                if v == r:
+                    hh = g - b
+                elif v == g:
+                    hh = b - r + 2 * diff
+                else:
+                    hh = r - g + 4 * diff
+                hh = (hh * hdiv[diff] + half) >> _HSV_SHIFT
+                if hh < 0:
+                    hh += 180
+                ok = hh >= h_lo and hh <= h_hi
+            out[y, x] = 255 if ok else 0
+    return out
+
+
+@numba.njit(**_JIT)
+def deformation_map(depth, valid, xn, yn, lin, const, dome, R, o, c, scale):  # pragma: no cover - compiled
+    """(h, w) float32 distance below the surface along its reference normal (metres, deeper = positive),
+    averaged over the valid pixels of each 3x3 neighbourhood (OpenCV's reflect-101 border); -1 where the
+    pixel itself is not valid.
+
+    depth: (h, w) uint16 raw depth (``scale`` metres per unit); valid: (h, w) bool; xn / yn: float32
+    normalised camera coordinates, (1, w) or (h, w) and (h, 1) or (h, w); lin (3,) / const: the plane
+    part (below = z * lin . (x, y, 1) + const); dome: add the quadratic terms of coefficients c (6,) in
+    the surface frame R (3, 3) with origin o (3,) = origin_camera_m @ R. All float32 as the plane part was.
+    """
+    h, w = depth.shape
+    f = np.float32
+    l0, l1, l2 = f(lin[0] * scale), f(lin[1] * scale), f(lin[2] * scale)
+    k0 = f(const)
+    fs = f(scale)
+    r00, r10, r20 = f(R[0, 0]), f(R[1, 0]), f(R[2, 0])
+    r01, r11, r21 = f(R[0, 1]), f(R[1, 1]), f(R[2, 1])
+    o0, o1 = f(o[0]), f(o[1])
+    c3, c4, c5 = f(c[3]), f(c[4]), f(c[5])
+    x_rows, y_cols = xn.shape[0] > 1, yn.shape[1] > 1
+    # The valid values and counts, summed over each row's 3 neighbours (reflect-101 at the box's edges:
+    # the column before the first is the second, the one after the last the last but one).
+    hsum = np.empty((h, w), dtype=np.float32)
+    hcnt = np.empty((h, w), dtype=np.float32)
+    dv = np.empty(w, dtype=np.float32)
+    cv = np.empty(w, dtype=np.float32)
+    yr = np.empty(w, dtype=np.float32)
+    drow = np.empty(w, dtype=depth.dtype)
+    for y in range(h):
+        xr = xn[y] if x_rows else xn[0]
+        if y_cols:
+            yr[:] = yn[y]
+        else:
+            yr[:] = yn[y, 0]
+        # The row into a contiguous buffer first: the depth is a view into the frame (strides known only
+        # at run time), which would keep the arithmetic below from vectorising.
+        src = depth[y]
+        for x in range(w):
+            drow[x] = src[x]
+        vrow = valid[y]
+        # Branch-free inner loops (one per model) that the compiler can vectorise.
+        if dome:
+            for x in range(w):
+                xx, yy = xr[x], yr[x]
+                z = f(drow[x])
+                zs = z * fs
+                p = (r00 * xx + (r10 * yy + r20)) * zs - o0
+                q = (r01 * xx + (r11 * yy + r21)) * zs - o1
+                v = (l0 * xx + (l1 * yy + l2)) * z + k0 + ((c3 * p + c4 * q) * p + c5 * q * q)
+                dv[x] = v if vrow[x] else f(0.0)
+        else:
+            for x in range(w):
+                v = (l0 * xr[x] + (l1 * yr[x] + l2)) * f(drow[x]) + k0
+                dv[x] = v if vrow[x] else f(0.0)
+        for x in range(w):
+            cv[x] = f(1.0) if vrow[x] else f(0.0)
+        if w == 1:
+            hsum[y, 0], hcnt[y, 0] = dv[0], cv[0]
+            continue
+        hsum[y, 0] = dv[1] + dv[0] + dv[1]
+        hcnt[y, 0] = cv[1] + cv[0] + cv[1]
+        for x in range(1, w - 1):
+            hsum[y, x] = dv[x - 1] + dv[x] + dv[x + 1]
+            hcnt[y, x] = cv[x - 1] + cv[x] + cv[x + 1]
+        hsum[y, w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
+        hcnt[y, w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
+    out = np.empty((h, w), dtype=np.float32)
+    for y in range(h):
+        ya = y - 1 if y > 0 else min(1, h - 1)
+        yb = y + 1 if y < h - 1 else max(h - 2, 0)
+        for x in range(w):
+            num = hsum[ya, x] + hsum[y, x] + hsum[yb, x]
+            den = hcnt[ya, x] + hcnt[y, x] + hcnt[yb, x]
+            out[y, x] = num / den if valid[y, x] else f(-1.0)
+    return out
+
+
+@numba.njit(**_JIT)
+def scan_maxima(d, stride, floor_m, k, run_level, run_factor):  # pragma: no cover - compiled
+    """The groove maximum of every ``stride``-th scan line (row) of ``d`` ((n_t, n) float32 deformation,
+    -1 = invalid; a transposed view scans columns): ((K,) int64 scan-line indices into ``d``, (K,) float64
+    sub-pixel positions along them, (K,) float64 peak depths, the number of scanned lines with any valid
+    pixel). See ``fitting.scan_maxima`` for the rule and the position (``peak_centroid_line``)."""
+    n_t, n = d.shape
+    m = (n_t + stride - 1) // stride
+    rows = np.empty(m, dtype=np.int64)
+    pos = np.empty(m, dtype=np.float64)
+    peaks = np.empty(m, dtype=np.float64)
+    count = 0
+    n_lines = 0
+    for i in range(m):
+        r = i * stride
+        any_valid = False
+        first_low = n
+        last_low = n - 1
+        for j in range(n):
+            v = d[r, j]
+            if v > -1.0:
+                any_valid = True
+                if v < floor_m:
+                    if first_low == n:
+                        first_low = j
+                    last_low = j
+        if any_valid:
+            n_lines += 1
+        best = np.float32(-1.0)
+        idx = 0
+        for j in range(first_low + 1, last_low):
+            if d[r, j] > best:
+                best = d[r, j]
+                idx = j
+        if not best >= floor_m:
+            continue
+        rows[count] = i
+        pos[count] = peak_centroid_line(d, r, idx, best, k, run_level, run_factor)
+        peaks[count] = best
+        count += 1
+    return rows[:count], pos[:count], peaks[:count], n_lines
+
+
+@numba.njit(**_JIT)
+def peak_centroid_line(d, r, idx, peak, k, run_level, run_factor):  # pragma: no cover - compiled
+    """Sub-pixel position along scan line ``d[r]`` of the peak at ``idx`` of height ``peak`` (float32):
+    the centroid of the part above half the peak, over ``k`` positions either side and the contiguous run
+    around ``idx`` above ``run_level`` x the peak (followed up to 3 k, then ``run_factor`` x k, positions
+    while it reaches the window's edge). Positions in ``d``'s columns."""
+    n = d.shape[1]
+    half = np.float32(0.5) * peak
+    level = np.float32(run_level) * peak
+    big = k
+    out = 0.0
+    for stage in range(3):
+        if stage == 1:
+            big = 3 * k
+        elif stage == 2:
+            big = run_factor * k
+        # The run of positions above the level, followed outwards from the peak up to ``big``.
+        right = 0
+        while right < big and idx + right + 1 < n and d[r, idx + right + 1] >= level:
+            right += 1
+        left = 0
+        while left < big and idx - left - 1 >= 0 and d[r, idx - left - 1] >= level:
+            left += 1
+        if big > k:
+            reach = right == big or left == big
+            a, b = idx - max(left, k), idx + max(right, k)
+        else:
+            # Only the window: it reaches when a position at its edge lies above the level.
+            reach = ((idx + k < n and d[r, idx + k] >= level)
+                     or (idx - k >= 0 and d[r, idx - k] >= level))
+            a, b = idx - k, idx + k
+        num = 0.0
+        den = 0.0
+        for j in range(max(a, 0), min(b, n - 1) + 1):
+            wt = d[r, j] - half
+            if wt > 0:
+                num += np.float64(wt) * j
+                den += wt
+        out = num / max(den, 1e-12)
+        if not reach:
+            break
+    return out
+
+
+_warm = False
+
+
+def warm_up() -> float:
+    """Load (from the on-disk cache) or compile every kernel for the types the tracker passes; returns
+    the seconds it took (0 once done). ``Tracker()`` calls it: the cost lands before the first frame."""
+    global _warm
+    if _warm:
+        return 0.0
+    t0 = time.perf_counter()
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    dlo, dhi, _ = white_tables((0, 0, 0), (179, 255, 255))
+    for view in (rgb, rgb[::2, ::2]):
+        white_mask(view, dlo, dhi, True, 0, 179, HSV_HDIV)
+    depth = np.ones((4, 8), np.uint16)[:, 2:6]
+    valid = np.ones((4, 4), bool)
+    for xn, yn in ((np.zeros((1, 4), np.float32), np.zeros((4, 1), np.float32)),
+                   (np.zeros((4, 4), np.float32), np.zeros((4, 4), np.float32))):
+        deformation_map(depth, valid, xn, yn, np.zeros(3), 0.0, True, np.eye(3), np.zeros(3), np.zeros(6), 1e-3)
+    d = np.zeros((4, 4), np.float32)
+    for dd in (d, d.T):
+        scan_maxima(dd, 1, 0.001, 3, 0.8, 8)
+    _warm = True
+    return time.perf_counter() - t0

@@ -1,0 +1,152 @@
+"""The compiled kernels against the numpy/OpenCV passes they replace (those are written out here as the
+reference): the HSV test bit for bit over every 8-bit colour, the deformation map and the scan-line maxima
+to float32 rounding on rendered scenes."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from deftrack.synthetic.scene import SceneSpec, render
+from deftrack.tracker import kernels
+from deftrack.tracker.config import DetectionConfig, TrackerConfig
+from deftrack.tracker.detection import detect_object
+from deftrack.tracker.fitting import PEAK_RUN_LEVEL, PEAK_RUN_MAX_FACTOR, clamp, scan_maxima
+from deftrack.tracker.surface import deformation_map
+from deftrack.tracker.tracker import _fit_surface
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.mark.parametrize(("lo", "hi"), [((0, 0, 150), (179, 70, 255)), ((10, 20, 30), (100, 200, 240)),
+                                        ((170, 5, 5), (179, 250, 250)), ((0, 0, 0), (0, 255, 255))])
+def test_white_mask_equals_opencv_hsv_in_range_on_every_colour(lo, hi) -> None:
+    code = np.arange(1 << 24, dtype=np.uint32)
+    rgb = np.stack([(code >> 16) & 255, (code >> 8) & 255, code & 255], -1).astype(np.uint8).reshape(4096, 4096, 3)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    assert int(hsv[..., 0].max()) == kernels.HSV_H_MAX
+    want = cv2.inRange(hsv, lo, hi)
+    dlo, dhi, check_h = kernels.white_tables(lo, hi)
+    got = kernels.white_mask(rgb, dlo, dhi, check_h, lo[0], hi[0], kernels.HSV_HDIV)
+    assert int(np.count_nonzero(got != want)) == 0
+    # A strided view (the coarse detection's) reads the same pixels; the hue, tested or not, agrees.
+    got = kernels.white_mask(rgb[::7, ::5], dlo, dhi, True, lo[0], hi[0], kernels.HSV_HDIV)
+    assert int(np.count_nonzero(got != want[::7, ::5])) == 0
+
+
+def _deformation_map_reference(z_raw, valid, xn, yn, surface, depth_scale_m):
+    """The numpy/OpenCV passes the kernel replaced: the plane (and dome) part per pixel, then a 3x3 box
+    filter of the valid values over the 3x3 count of valid pixels."""
+    R, c = surface.R_camera_surface, surface.coef
+    o = surface.origin_camera_m @ R
+    scale = np.float32(depth_scale_m)
+    lin = c[1] * R[:, 0] + c[2] * R[:, 1] - R[:, 2]
+    const = c[0] - c[1] * o[0] - c[2] * o[1] + o[2]
+    f = np.float32
+    dv = np.add(f(lin[0] * scale) * xn, f(lin[1] * scale) * yn + f(lin[2] * scale), dtype=np.float32)
+    np.multiply(dv, z_raw, out=dv, casting="unsafe")
+    dv += f(const)
+    if surface.kind == "dome":
+        zs = z_raw.astype(np.float32) * scale
+        p = (f(R[0, 0]) * xn + (f(R[1, 0]) * yn + f(R[2, 0]))) * zs - f(o[0])
+        q = (f(R[0, 1]) * xn + (f(R[1, 1]) * yn + f(R[2, 1]))) * zs - f(o[1])
+        dv += (f(c[3]) * p + f(c[4]) * q) * p + f(c[5]) * q * q
+    vf = valid.astype(np.float32)
+    num = cv2.blur(dv * vf, (3, 3))
+    den = cv2.blur(vf, (3, 3))
+    out = np.where(valid, num / np.where(den > 0, den, 1.0), -1.0).astype(np.float32)
+    return out
+
+
+def _scene(sag_m: float, camera_height_m: float, angle_deg: float, groove_width_m: float | None = None):
+    kw = {} if groove_width_m is None else {"groove_width_m": groove_width_m}
+    frame = render(SceneSpec(width=1280, height=720, camera_height_m=camera_height_m, groove_angle_deg=angle_deg,
+                             sponge_top_sag_m=sag_m, hole_fraction=0.02, seed=3, **kw)).frame
+    det = detect_object(frame.color_rgb, frame.depth, DetectionConfig())
+    assert not isinstance(det, str), det
+    surface, xn, yn = _fit_surface(det, frame, TrackerConfig(), np.random.default_rng(0))
+    return frame, det, surface, xn, yn
+
+
+@pytest.mark.parametrize(("sag_m", "camera_height_m", "angle_deg"), [(0.0, 0.6, 20.0), (0.008, 0.35, -35.0),
+                                                                     (0.0, 0.29, 70.0)])
+def test_deformation_map_equals_the_box_filter_reference(sag_m, camera_height_m, angle_deg) -> None:
+    frame, det, surface, xn, yn = _scene(sag_m, camera_height_m, angle_deg)
+    assert surface.kind == ("dome" if sag_m else "plane")
+    got = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    want = _deformation_map_reference(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    assert np.array_equal(got == -1.0, want == -1.0)
+    # float32 sums in a different order: within a few float32 roundings of values of ~0.01-0.3 m.
+    assert float(np.abs(got - want).max()) <= 1e-7
+
+
+def _window_centroid_reference(d, rows, idx, peak, k, big):
+    n = d.shape[1]
+    offs = np.arange(-big, big + 1)
+    pos = idx[:, None] + offs[None, :]
+    inside = (pos >= 0) & (pos < n)
+    vals = d[rows[:, None], clamp(pos, 0, n - 1)]
+    above = inside & (vals >= (PEAK_RUN_LEVEL * peak)[:, None])
+    if big > k:
+        run = np.empty_like(above)
+        run[:, big:] = np.logical_and.accumulate(above[:, big:], axis=1)
+        run[:, :big + 1] = np.logical_and.accumulate(above[:, big::-1], axis=1)[:, ::-1]
+        reach = run[:, 0] | run[:, -1]
+        run[:, big - k:big + k + 1] = True
+        inside &= run
+    else:
+        reach = above[:, 0] | above[:, -1]
+    wts = np.where(inside, np.maximum(vals - 0.5 * peak[:, None], 0.0), 0.0)
+    return (wts * pos).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12), reach
+
+
+def _scan_maxima_reference(defo, scan, floor_m, k):
+    """The numpy passes the kernel replaced: ((K,) scan index, (K,) sub-pixel position, (K,) peak, lines)."""
+    d_all = defo if scan == "rows" else defo.T
+    stride = -(-d_all.shape[0] // 128)
+    d = d_all[::stride]
+    valid = d > -1.0
+    n_lines = int(np.count_nonzero(valid.any(axis=1)))
+    low = valid & (d < floor_m)
+    n = d.shape[1]
+    first_low = np.where(low.any(axis=1), low.argmax(axis=1), n)
+    last_low = n - 1 - low[:, ::-1].argmax(axis=1)
+    pos = np.arange(n)[None, :]
+    interior = (pos > first_low[:, None]) & (pos < last_low[:, None])
+    dd = np.where(interior, d, np.float32(-1.0))
+    idx = dd.argmax(axis=1)
+    rows = np.arange(d.shape[0])
+    peak = dd[rows, idx]
+    keep = peak >= floor_m
+    rows, idx, peak = rows[keep], idx[keep], peak[keep]
+    out, todo = _window_centroid_reference(d, rows, idx, peak, k, k)
+    for big in (3 * k, PEAK_RUN_MAX_FACTOR * k):
+        if not todo.any():
+            break
+        sel = np.flatnonzero(todo)
+        out[sel], reach = _window_centroid_reference(d, rows[sel], idx[sel], peak[sel], k, big)
+        todo = np.zeros_like(todo)
+        todo[sel] = reach
+    return rows * stride, out, peak.astype(np.float64), n_lines
+
+
+@pytest.mark.parametrize(("sag_m", "camera_height_m", "angle_deg", "width_m"),
+                         [(0.0, 0.6, 20.0, None), (0.008, 0.35, -35.0, None), (0.0, 0.29, 70.0, 0.03)])
+def test_scan_maxima_equal_the_numpy_reference(sag_m, camera_height_m, angle_deg, width_m) -> None:
+    frame, det, surface, xn, yn = _scene(sag_m, camera_height_m, angle_deg, width_m)
+    defo = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    x0, y0 = det.origin_px
+    crossed = 0
+    for scan in ("rows", "columns"):
+        for half in (3, 4):
+            got = scan_maxima(defo, det.origin_px, scan, 0.0015, half)
+            t, s, peak, n_lines = _scan_maxima_reference(defo, scan, 0.0015, half)
+            t0, s0 = (y0, x0) if scan == "rows" else (x0, y0)
+            assert got.n_lines == n_lines
+            assert np.array_equal(got.t, t + t0)
+            assert np.array_equal(got.value_m, peak)
+            # Sums of float32 weights in a different order: within 1e-4 px.
+            assert float(np.abs(got.s - (s + s0)).max()) <= 1e-4
+            crossed = max(crossed, t.size)
+    assert crossed > 20  # the groove crosses one of the directions on many scan lines
