@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from deftrack.core.transforms import apply
 from deftrack.synthetic.scene import Distractor, SceneSpec, render
 from deftrack.tracker.config import DetectionConfig, TrackerConfig
 from deftrack.tracker.detection import detect_object
@@ -21,6 +22,17 @@ PAPER = TrackerConfig(mode="paper")
 
 def _mean_px_error(res, truth) -> float:
     return float(distance_to_polyline(res.line_px, truth.bottom_px).mean())
+
+
+def _assert_line_and_path_close(res, truth) -> None:
+    """The done-when of the surface tracker: the line within 1.5 px on average and 4 px at its worst point
+    from the true groove bottom in the image, and the surface path in the base frame within 1.5 mm on
+    average and 3 mm at its worst point from the true top centreline."""
+    err_px = distance_to_polyline(res.line_px, truth.bottom_px)
+    assert err_px.mean() < 1.5 and err_px.max() <= 4.0, (err_px.mean(), err_px.max())
+    path_base = apply(truth.T_base_camera, res.surface_camera_m)
+    err_m = distance_to_polyline(path_base, truth.centreline_base_m)
+    assert err_m.mean() <= 0.0015 and err_m.max() <= 0.003, (err_m.mean(), err_m.max())
 
 
 def test_paper_mode_finds_a_vertical_groove_and_matches_the_loop_reference() -> None:
@@ -76,6 +88,7 @@ def test_surface_mode_finds_slanted_grooves(angle_deg: float) -> None:
     assert res.found, res.reason
     assert res.shape == "line"
     assert _mean_px_error(res, r.truth) < 1.5
+    _assert_line_and_path_close(res, r.truth)
     assert abs(res.angle_deg - r.truth.image_angle_deg) < 1.5
     assert res.confidence > 0.8
     # At least one point per AOI row the line spans, ordered along it.
@@ -90,6 +103,7 @@ def test_surface_mode_scans_columns_for_a_near_horizontal_groove() -> None:
     assert res.found, res.reason
     assert np.all(np.diff(res.line_px[:, 0]) == 1.0)
     assert _mean_px_error(res, r.truth) < 1.5
+    _assert_line_and_path_close(res, r.truth)
     assert abs(res.angle_deg - r.truth.image_angle_deg) < 2.0
 
 
@@ -100,11 +114,13 @@ def test_surface_mode_fits_a_curve(curvature: float) -> None:
     assert res.found, res.reason
     assert res.shape == "curve"
     assert _mean_px_error(res, r.truth) < 1.5
+    _assert_line_and_path_close(res, r.truth)
     line_only = track_frame(r.frame, DET, TrackerConfig(curve="never"))
     assert line_only.shape == "line"
     assert _mean_px_error(line_only, r.truth) > _mean_px_error(res, r.truth) + 0.5
     spline = track_frame(r.frame, DET, TrackerConfig(curve="spline"))
     assert spline.shape == "curve" and _mean_px_error(spline, r.truth) < 1.5
+    _assert_line_and_path_close(spline, r.truth)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -151,6 +167,7 @@ def test_holes_and_distractors() -> None:
     tx, ty, tw, th = r.truth.sponge_bbox_px
     assert abs(x - tx) <= 6 and abs(y - ty) <= 6 and abs(w - tw) <= 10 and abs(h - th) <= 10
     assert _mean_px_error(res, r.truth) < 1.5
+    _assert_line_and_path_close(res, r.truth)
 
 
 def test_target_largest_or_nearest_the_centre() -> None:
@@ -172,6 +189,7 @@ def test_resolutions(size: tuple[int, int]) -> None:
     res = track_frame(r.frame, DET, SURFACE)
     assert res.found, res.reason
     assert _mean_px_error(res, r.truth) < 1.5
+    _assert_line_and_path_close(res, r.truth)
 
 
 def test_surface_points_normals_and_depths_against_truth() -> None:
@@ -185,6 +203,7 @@ def test_surface_points_normals_and_depths_against_truth() -> None:
     for a in (res.line_camera_m, res.surface_camera_m, res.normal_camera):
         assert a.shape == (n, 3)
     truth = r.truth
+    _assert_line_and_path_close(res, truth)
     # The line's rays meet the fitted top surface near the top centreline (parallax of a 10 mm groove).
     assert distance_to_polyline(res.surface_camera_m, truth.centreline_camera_m).max() < 0.0025
     # The measured line lies on the groove bottom.
@@ -207,6 +226,7 @@ def test_distorted_camera() -> None:
     res = track_frame(r.frame, DET, SURFACE)
     assert res.found, res.reason
     assert _mean_px_error(res, r.truth) < 1.5
+    _assert_line_and_path_close(res, r.truth)
     assert distance_to_polyline(res.surface_camera_m, r.truth.centreline_camera_m).max() < 0.0025
 
 
@@ -250,6 +270,7 @@ def test_groove_of_limited_length_is_followed_to_its_ends(angle_deg: float) -> N
     assert res.found, res.reason
     assert res.shape == "line"
     assert _mean_px_error(res, r.truth) < 1.5
+    _assert_line_and_path_close(res, r.truth)
     # The ends: where the fading groove gets shallower than half of min_deformation_m, a few px short.
     ends = r.truth.bottom_px[[0, -1]]
     gaps = np.linalg.norm(res.line_px[[0, -1]][:, None, :] - ends[None, :, :], axis=-1).min(axis=1)
@@ -278,3 +299,4 @@ def test_a_domed_top_is_not_a_deformation(seed: int) -> None:
     res = track_frame(grooved.frame, DET, SURFACE)
     assert res.found, res.reason
     assert _mean_px_error(res, grooved.truth) < 1.5
+    _assert_line_and_path_close(res, grooved.truth)
