@@ -239,6 +239,190 @@ def peak_centroid_line(d, r, idx, peak, k, run_level, run_factor):  # pragma: no
     return out
 
 
+@numba.njit(**_JIT)
+def cholesky_solve(G, b):  # pragma: no cover - compiled
+    """(ok, (k,) x) with ``G x = b`` for the (k, k) symmetric positive definite ``G`` and (k,) ``b`` by a
+    Cholesky factorisation; ok is False (x undefined) when ``G`` is not positive definite."""
+    k = G.shape[0]
+    L = np.zeros((k, k))
+    x = np.zeros(k)
+    for i in range(k):
+        for j in range(i + 1):
+            acc = G[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            if i == j:
+                if not acc > 2.220446049250313e-16:
+                    return False, x
+                L[i, i] = np.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    y = np.zeros(k)
+    for i in range(k):
+        acc = b[i]
+        for m in range(i):
+            acc -= L[i, m] * y[m]
+        y[i] = acc / L[i, i]
+    for i in range(k - 1, -1, -1):
+        acc = y[i]
+        for m in range(i + 1, k):
+            acc -= L[m, i] * x[m]
+        x[i] = acc / L[i, i]
+    for i in range(k):
+        if not np.isfinite(x[i]):
+            return False, x
+    return True, x
+
+
+@numba.njit(**_JIT)
+def _no_upward_curvature(hpp, hpq, hqq):  # pragma: no cover - compiled
+    """The symmetric 2x2 Hessian [[hpp, hpq], [hpq, hqq]] with its positive eigenvalues clipped to zero:
+    (changed, hpp, hpq, hqq); changed is False when it has none."""
+    mean, half = 0.5 * (hpp + hqq), 0.5 * (hpp - hqq)
+    rad = np.sqrt(half * half + hpq * hpq)
+    hi, lo = mean + rad, mean - rad
+    if hi <= 0.0:
+        return False, hpp, hpq, hqq
+    if lo >= 0.0:
+        return True, 0.0, 0.0, 0.0
+    # Only the lower eigenvalue stays: lo * v v^T with v its unit eigenvector.
+    if abs(lo - hpp) >= abs(lo - hqq):
+        v1, v2 = hpq, lo - hpp
+    else:
+        v1, v2 = lo - hqq, hpq
+    nn = v1 * v1 + v2 * v2
+    return True, lo * v1 * v1 / nn, lo * v1 * v2 / nn, lo * v2 * v2 / nn
+
+
+@numba.njit(**_JIT)
+def _fit_height(p, q, h, rows, dome):  # pragma: no cover - compiled
+    """(ok, (6,) coefficients) of the least-squares plane (k = 3) or dome (k = 6) ``h = c0 + c1 p + c2 q +
+    c3 p^2 + c4 p q + c5 q^2`` through the points where (M,) bool ``rows`` is True, a dome's upward
+    curvature clipped to none (and the plane part refitted under the clipped curvature); not ok when
+    degenerate (fewer rows than twice the coefficients, or a singular system)."""
+    k = 6 if dome else 3
+    m = p.shape[0]
+    G = np.zeros((k, k))
+    b = np.zeros(k)
+    a = np.empty(k)
+    n = 0
+    for i in range(m):
+        if not rows[i]:
+            continue
+        n += 1
+        a[0], a[1], a[2] = 1.0, p[i], q[i]
+        if dome:
+            a[3], a[4], a[5] = p[i] * p[i], p[i] * q[i], q[i] * q[i]
+        for j in range(k):
+            b[j] += a[j] * h[i]
+            for l in range(j + 1):
+                G[j, l] += a[j] * a[l]
+    out = np.zeros(6)
+    if n < 2 * k:
+        return False, out
+    for j in range(k):
+        for l in range(j + 1, k):
+            G[j, l] = G[l, j]
+    ok, c = cholesky_solve(G, b)
+    if not ok:
+        return False, out
+    out[:k] = c
+    if dome:
+        changed, cpp, cpq, cqq = _no_upward_curvature(2.0 * c[3], c[4], 2.0 * c[5])
+        if changed:
+            # A valley is not a top: clip the upward curvature to none and refit the plane part under it
+            # (its normal equations: A3^T A3 c3 = A3^T (h - Aq cq)).
+            out[3], out[4], out[5] = 0.5 * cpp, cpq, 0.5 * cqq
+            rhs = np.empty(3)
+            for j in range(3):
+                rhs[j] = b[j] - (G[j, 3] * out[3] + G[j, 4] * out[4] + G[j, 5] * out[5])
+            ok, c3 = cholesky_solve(np.ascontiguousarray(G[:3, :3]), rhs)
+            if not ok:
+                return False, out
+            out[:3] = c3
+    return True, out
+
+
+@numba.njit(**_JIT)
+def trimmed_fit(p, q, h, start, thr_m, dome, rounds):  # pragma: no cover - compiled
+    """Trimmed least squares of the plane or dome (see ``_fit_height``) on the (M,) points p, q, h
+    (metres, a surface frame) from the inlier mask ``start``: refit on the points within ``thr_m`` until
+    the inliers settle, at most ``rounds`` fits. (ok, (6,) coefficients, (M,) inlier mask, (M,) residuals
+    h - height); not ok when not even the first fit could be made."""
+    m = p.shape[0]
+    inl = start.copy()
+    new = np.empty(m, dtype=np.bool_)
+    r = np.empty(m)
+    coef = np.zeros(6)
+    have = False
+    for _ in range(rounds):
+        ok, c = _fit_height(p, q, h, inl, dome)
+        if not ok:
+            break
+        coef = c
+        have = True
+        same = True
+        for i in range(m):
+            pi, qi = p[i], q[i]
+            r[i] = h[i] - (c[0] + c[1] * pi + c[2] * qi + c[3] * pi * pi + c[4] * pi * qi + c[5] * qi * qi)
+            new[i] = abs(r[i]) < thr_m
+            same = same and new[i] == inl[i]
+        if same:
+            return True, coef, inl, r
+        inl[:] = new
+    if not have:
+        return False, coef, inl, r
+    c = coef
+    for i in range(m):
+        pi, qi = p[i], q[i]
+        r[i] = h[i] - (c[0] + c[1] * pi + c[2] * qi + c[3] * pi * pi + c[4] * pi * qi + c[5] * qi * qi)
+        inl[i] = abs(r[i]) < thr_m
+    return True, coef, inl, r
+
+
+@numba.njit(**_JIT)
+def fit_grid(depth, valid, xn, yn, step, scale, jump_limit):  # pragma: no cover - compiled
+    """The surface fit's points: every ``step``-th pixel (rows and columns) of the box where (h, w) bool
+    ``valid``, in row-major order. ((3, M) float64 rows x z, y z, z: camera frame, metres, with z the raw
+    (h, w) uint16 ``depth`` times ``scale`` in float32 and x / y the float32 normalised coordinates, (1, w)
+    or (h, w) and (h, 1) or (h, w); (M,) bool: no valid pixel 2 px away (up, down, left, right, clipped at
+    the box's border) differs from it by more than ``jump_limit`` raw units.)"""
+    h, w = depth.shape
+    rows = (h + step - 1) // step
+    cols = (w + step - 1) // step
+    n = 0
+    for i in range(rows):
+        for j in range(cols):
+            if valid[i * step, j * step]:
+                n += 1
+    P = np.empty((3, n))
+    smooth = np.empty(n, dtype=np.bool_)
+    fs = np.float32(scale)
+    x_rows, y_cols = xn.shape[0] > 1, yn.shape[1] > 1
+    k = 0
+    for i in range(rows):
+        y = i * step
+        for j in range(cols):
+            x = j * step
+            if not valid[y, x]:
+                continue
+            d = depth[y, x]
+            z = np.float64(np.float32(d) * fs)
+            xx = xn[y, x] if x_rows else xn[0, x]
+            yy = yn[y, x] if y_cols else yn[y, 0]
+            P[0, k] = xx * z
+            P[1, k] = yy * z
+            P[2, k] = z
+            ok = True
+            for nb in (depth[y, min(x + 2, w - 1)], depth[y, max(x - 2, 0)],
+                       depth[min(y + 2, h - 1), x], depth[max(y - 2, 0), x]):
+                if nb != 0 and abs(np.int64(nb) - np.int64(d)) > jump_limit:
+                    ok = False
+            smooth[k] = ok
+            k += 1
+    return P, smooth
+
+
 _warm = False
 
 
@@ -261,5 +445,12 @@ def warm_up() -> float:
     d = np.zeros((4, 4), np.float32)
     for dd in (d, d.T):
         scan_maxima(dd, 1, 0.001, 3, 0.8, 8)
+    pts = np.zeros(12)
+    for dome in (False, True):
+        trimmed_fit(pts, pts, pts, np.ones(12, bool), 0.001, dome, 5)
+    cholesky_solve(np.eye(3), np.zeros(3))
+    for xn, yn in ((np.zeros((1, 4), np.float32), np.zeros((4, 1), np.float32)),
+                   (np.zeros((4, 4), np.float32), np.zeros((4, 4), np.float32))):
+        fit_grid(depth, valid, xn, yn, 2, 1e-3, 5.0)
     _warm = True
     return time.perf_counter() - t0

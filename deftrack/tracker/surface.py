@@ -111,10 +111,8 @@ class _NormalEquations:
 
 def _cholesky_solve(G: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     """(k,) solution of the symmetric positive definite system ``G x = b``; None when it is not one."""
-    ok, x = cv2.solve(G, b.reshape(-1, 1), flags=cv2.DECOMP_CHOLESKY)
-    if not ok or not np.isfinite(x).all():
-        return None
-    return x[:, 0]
+    ok, x = kernels.cholesky_solve(np.ascontiguousarray(G, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64))
+    return x if ok else None
 
 
 def fit_plane(xn: np.ndarray, yn: np.ndarray, z_m: np.ndarray, inlier_m: float, iterations: int,
@@ -171,61 +169,6 @@ def _frame_from_normal(n: np.ndarray) -> np.ndarray:
     return np.column_stack([e1, e2, n])
 
 
-def _design(p: np.ndarray, q: np.ndarray, dome: bool) -> np.ndarray:
-    """(3, M) or (6, M): the design of the height-field models transposed, rows 1, p, q (and p^2, p q, q^2)."""
-    AT = np.empty((6 if dome else 3, p.size))
-    AT[0] = 1.0
-    AT[1] = p
-    AT[2] = q
-    if dome:
-        np.multiply(p, p, out=AT[3])
-        np.multiply(p, q, out=AT[4])
-        np.multiply(q, q, out=AT[5])
-    return AT
-
-
-def _no_upward_curvature(hpp: float, hpq: float, hqq: float) -> tuple[float, float, float] | None:
-    """The symmetric 2x2 Hessian [[hpp, hpq], [hpq, hqq]] with its positive eigenvalues clipped to zero, as
-    (hpp, hpq, hqq); None when it has none (closed form: np.linalg.eigh costs more than the whole fit
-    round on a 2x2)."""
-    mean, half = 0.5 * (hpp + hqq), 0.5 * (hpp - hqq)
-    rad = float(np.sqrt(half * half + hpq * hpq))
-    hi, lo = mean + rad, mean - rad
-    if hi <= 0.0:
-        return None
-    if lo >= 0.0:
-        return 0.0, 0.0, 0.0
-    # Only the lower eigenvalue stays: lo * v v^T with v its unit eigenvector.
-    v1, v2 = (hpq, lo - hpp) if abs(lo - hpp) >= abs(lo - hqq) else (lo - hqq, hpq)
-    nn = v1 * v1 + v2 * v2
-    return lo * v1 * v1 / nn, lo * v1 * v2 / nn, lo * v2 * v2 / nn
-
-
-def _fit_height(eq: _NormalEquations, rows: np.ndarray, dome: bool) -> np.ndarray | None:
-    """(6,) coefficients of the least-squares plane or dome through the ``rows`` (M,) bool of the design
-    in ``eq``; a dome's upward curvature is clipped to none. None when degenerate (fewer rows than twice
-    the coefficients, or a singular system)."""
-    if int(np.count_nonzero(rows)) < 2 * eq.k:
-        return None
-    G, b = eq.gram(rows)
-    c = _cholesky_solve(G, b)
-    if c is None:
-        return None
-    out = np.zeros(6)
-    out[:c.size] = c
-    if dome:
-        clipped = _no_upward_curvature(2.0 * c[3], c[4], 2.0 * c[5])
-        if clipped is not None:
-            # A valley is not a top: clip the upward curvature to none and refit the plane part under it
-            # (its normal equations: A3^T A3 c3 = A3^T (h - Aq cq)).
-            out[3:] = (0.5 * clipped[0], clipped[1], 0.5 * clipped[2])
-            c3 = _cholesky_solve(G[:3, :3], b[:3] - G[:3, 3:] @ out[3:])
-            if c3 is None:
-                return None
-            out[:3] = c3
-    return out
-
-
 def _mean_of(values: np.ndarray, rows: np.ndarray) -> float:
     """The mean of (M,) ``values`` over the (M,) bool ``rows`` (np.mean's overhead exceeds the work)."""
     return float(values[rows].sum()) / max(int(np.count_nonzero(rows)), 1)
@@ -237,28 +180,12 @@ def _height(coef: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def _trimmed_fit(pqh_t: np.ndarray, start: np.ndarray, thr_m: float, dome: bool
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Trimmed least squares on (3, M) rows p, q, h from the inlier mask ``start``: (coefficients, inlier
-    mask, (M,) residuals h - height) once the inliers settle (at most ``_TRIM_ROUNDS`` rounds)."""
-    AT = _design(pqh_t[0], pqh_t[1], dome)
-    h = pqh_t[2]
-    k = AT.shape[0]
-    eq = _NormalEquations(AT, h)
-    inl = start
-    coef = None
-    for _ in range(_TRIM_ROUNDS):
-        c = _fit_height(eq, inl, dome)
-        if c is None:
-            break
-        coef = c
-        r = h - coef[:k] @ AT
-        new = np.abs(r) < thr_m
-        if np.array_equal(new, inl):
-            return coef, inl, r
-        inl = new
-    if coef is None:
-        return None
-    r = h - coef[:k] @ AT
-    return coef, np.abs(r) < thr_m, r
+    """Trimmed least squares on (3, M) rows p, q, h (metres) from the inlier mask ``start``: (coefficients,
+    inlier mask, (M,) residuals h - height) once the inliers settle (at most ``_TRIM_ROUNDS`` rounds); a
+    dome's upward curvature is clipped to none (a valley is a deformation, never the top). One compiled
+    call (``kernels.trimmed_fit``): the rounds' small normal equations cost less than numpy's calls."""
+    ok, coef, inl, r = kernels.trimmed_fit(pqh_t[0], pqh_t[1], pqh_t[2], start, float(thr_m), dome, _TRIM_ROUNDS)
+    return (coef, inl, r) if ok else None
 
 
 @dataclass

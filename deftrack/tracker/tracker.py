@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import time
 
-import cv2
 import numpy as np
 
 from deftrack.core.camera_model import deproject_pixels, pixel_rays
@@ -95,42 +94,22 @@ def _fit_surface(det: Detection, frame: RGBDFrame, cfg: TrackerConfig, rng: np.r
     xn, yn = _normalised_grid(frame.intrinsics, x0, y0, w, h)
     n_valid = int(np.count_nonzero(det.aoi_mask))
     step = max(1, int(np.sqrt(n_valid / FIT_POINTS)))
-    m = det.aoi_mask[::step, ::step]
-    zs = det.depth[::step, ::step][m].astype(np.float32) * np.float32(frame.depth_scale_m)
-    xs = np.broadcast_to(xn, (h, w))[::step, ::step][m]
-    ys = np.broadcast_to(yn, (h, w))[::step, ::step][m]
-    z = zs.astype(np.float64)
-    points = np.vstack([xs * z, ys * z, z]).T  # (M, 3) over (3, M) rows, which fit_surface works on
-    smooth = _no_depth_jump(det.depth, step, frame.depth_scale_m)[m]
-    surface = fit_surface(points, cfg.surface_inlier_m, cfg.surface_iterations, rng, outline_ok=smooth, warm=warm)
+    # (3, M) points of the AOI on a grid, and which of them lie at no depth edge: a fit point whose depth
+    # differs from a neighbour's 2 px away by more than EDGE_JUMP_M (a flying pixel, a side seen at a
+    # grazing angle) may not widen the top face's outline.
+    P_t, smooth = kernels.fit_grid(det.depth, det.aoi_mask, xn, yn, step, float(frame.depth_scale_m),
+                                   EDGE_JUMP_M / frame.depth_scale_m)
+    surface = fit_surface(P_t.T, cfg.surface_inlier_m, cfg.surface_iterations, rng, outline_ok=smooth, warm=warm)
     if surface is not None:
         # The fit points are a grid: the face reaches about half a step beyond the outermost ones. (The
         # mask's erosion at the outline is not added back: where the camera sees a side, it eats the side.)
-        px_m = median_of(z) / max(frame.intrinsics.fx, frame.intrinsics.fy)
+        px_m = median_of(P_t[2]) / max(frame.intrinsics.fx, frame.intrinsics.fy)
         surface.outline_grow_m = 0.5 * step * px_m
     return surface, xn, yn
 
 
-#: A fit point whose depth differs from a neighbour's (2 px away) by more than this lies at a depth edge
-#: (a flying pixel, a side seen at a grazing angle): it may not widen the top face's outline (metres).
+#: See ``_fit_surface``: the depth step to a neighbour that marks a depth edge, metres.
 EDGE_JUMP_M = 0.005
-
-
-def _no_depth_jump(depth: np.ndarray, step: int, depth_scale_m: float) -> np.ndarray:
-    """(ceil(h / step), ceil(w / step)) bool on the fit grid ``depth[::step, ::step]``: no valid pixel
-    2 px away (up, down, left, right) differs in depth by more than ``EDGE_JUMP_M``."""
-    h, w = depth.shape
-    rows, cols = np.arange(0, h, step), np.arange(0, w, step)
-    grid_rows = depth[::step]
-    centre = np.ascontiguousarray(grid_rows[:, ::step])
-    limit = EDGE_JUMP_M / depth_scale_m
-    ok = np.ones(centre.shape, dtype=bool)
-    for dr, dc in ((0, 2), (0, -2), (2, 0), (-2, 0)):
-        # The rows (or columns) 2 px away, clipped at the box's border: a gather on the grid only.
-        nb = (depth[clamp(rows + dr, 0, h - 1)][:, ::step] if dr
-              else grid_rows[:, clamp(cols + dc, 0, w - 1)])
-        ok &= (nb == 0) | (cv2.absdiff(np.ascontiguousarray(nb), centre) <= limit)
-    return ok
 
 
 def _paper(det: Detection, cfg: TrackerConfig) -> tuple[LineModel | None, np.ndarray, float]:

@@ -150,3 +150,69 @@ def test_scan_maxima_equal_the_numpy_reference(sag_m, camera_height_m, angle_deg
             assert float(np.abs(got.s - (s + s0)).max()) <= 1e-4
             crossed = max(crossed, t.size)
     assert crossed > 20  # the groove crosses one of the directions on many scan lines
+
+
+def _trimmed_fit_reference(p, q, h, start, thr_m, dome, rounds=5):
+    """The numpy version the kernel replaced: least squares by np.linalg.solve, the dome's upward curvature
+    clipped through np.linalg.eigh, refit on the points within ``thr_m`` until the inliers settle."""
+    A = np.column_stack([np.ones_like(p), p, q] + ([p * p, p * q, q * q] if dome else []))
+    inl, coef = start, None
+    for _ in range(rounds):
+        if inl.sum() < 2 * A.shape[1]:
+            break
+        G, b = A[inl].T @ A[inl], A[inl].T @ h[inl]
+        c = np.zeros(6)
+        c[:A.shape[1]] = np.linalg.solve(G, b)
+        if dome:
+            w, v = np.linalg.eigh(np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]]))
+            if w.max() > 0:
+                H = (v * np.minimum(w, 0.0)) @ v.T
+                c[3:] = (0.5 * H[0, 0], H[0, 1], 0.5 * H[1, 1])
+                c[:3] = np.linalg.solve(G[:3, :3], b[:3] - G[:3, 3:] @ c[3:])
+        coef = c
+        r = h - A @ c[:A.shape[1]]
+        new = np.abs(r) < thr_m
+        if np.array_equal(new, inl):
+            return coef, inl, r
+        inl = new
+    r = h - A @ coef[:A.shape[1]]
+    return coef, np.abs(r) < thr_m, r
+
+
+@pytest.mark.parametrize(("curv", "dome"), [(0.0, False), (-2.0, True), (0.0, True), (3.0, True)])
+def test_trimmed_fit_equals_the_numpy_reference(curv, dome) -> None:
+    """A top (flat, domed, or a valley the dome may not follow) with a groove over a third of it and noise."""
+    rng = np.random.default_rng(7)
+    p, q = rng.uniform(-0.05, 0.05, 600), rng.uniform(-0.04, 0.04, 600)
+    h = 0.002 + 0.01 * p - 0.02 * q + curv * (p * p + 0.5 * q * q) + rng.normal(0.0, 0.0003, 600)
+    h[np.abs(p - 0.01) < 0.015] -= 0.01
+    start = np.abs(h - 0.002 - 0.01 * p + 0.02 * q) < 0.004
+    ok, coef, inl, r = kernels.trimmed_fit(p, q, h, start, 0.0015, dome, 5)
+    want = _trimmed_fit_reference(p, q, h, start, 0.0015, dome)
+    assert ok
+    assert np.array_equal(inl, want[1])
+    assert float(np.abs(coef - want[0]).max()) <= 1e-9
+    assert float(np.abs(r - want[2]).max()) <= 1e-12
+    if dome and curv > 0:
+        assert coef[3] <= 1e-12 and coef[5] <= 1e-12  # a valley is clipped to no upward curvature
+
+
+def test_fit_grid_equals_the_numpy_gather() -> None:
+    frame, det, _, xn, yn = _scene(0.0, 0.35, 20.0)
+    step, limit = 5, 0.005 / frame.depth_scale_m
+    P_t, smooth = kernels.fit_grid(det.depth, det.aoi_mask, xn, yn, step, frame.depth_scale_m, limit)
+    m = det.aoi_mask[::step, ::step]
+    z = (det.depth[::step, ::step][m].astype(np.float32) * np.float32(frame.depth_scale_m)).astype(np.float64)
+    shape = det.depth.shape
+    xs = np.broadcast_to(xn, shape)[::step, ::step][m]
+    ys = np.broadcast_to(yn, shape)[::step, ::step][m]
+    assert np.array_equal(P_t, np.vstack([xs * z, ys * z, z]))
+    h, w = shape
+    d = det.depth.astype(np.int64)
+    rows, cols = np.arange(0, h, step), np.arange(0, w, step)
+    ok = np.ones(m.shape, bool)
+    for nb in (d[rows][:, np.minimum(cols + 2, w - 1)], d[rows][:, np.maximum(cols - 2, 0)],
+               d[np.minimum(rows + 2, h - 1)][:, cols], d[np.maximum(rows - 2, 0)][:, cols]):
+        ok &= (nb == 0) | (np.abs(nb - d[rows][:, cols]) <= limit)
+    assert np.array_equal(smooth, ok[m])
+    assert 0 < np.count_nonzero(~smooth) < smooth.size  # the outline's depth edges, and not everywhere
