@@ -106,18 +106,10 @@ def extend_along(model: LineModel, defo: np.ndarray, origin_px: tuple[int, int],
     t_all = np.arange(t0, t0 + n_t, dtype=np.float64)
     s_pred = model.curve(t_all)
     si = np.rint(s_pred).astype(np.int64) - s0
-    k = half_window_px
-    win = clamp(si[:, None] + np.arange(-k, k + 1)[None, :], 0, n_s - 1)
-    vals = d[np.arange(n_t)[:, None], win]
-    j = vals.argmax(axis=1)
-    peak = vals[np.arange(n_t), j]
-    wts = np.maximum(vals - 0.5 * peak[:, None], 0.0)
-    s_meas = (wts * win).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12) + s0
     # The deepest point at the window's edge means the curve runs up a wall, unless the window sees a
     # broad, flat groove bottom (a wide groove: the edge is barely deeper than the centre).
-    flat_bottom = peak - vals[:, k] < 0.1 * deepest_m
-    ok = ((si >= 0) & (si < n_s) & (peak >= floor_m) & (peak <= 1.5 * deepest_m)
-          & ((np.abs(j - k) < k) | flat_bottom))
+    s_meas, ok = kernels.ridge_along(d, si, int(half_window_px), float(floor_m), float(deepest_m))
+    s_meas += s0
     lo = int(model.t[0] - t0)
     hi = int(model.t[-1] - t0)
     bad = np.flatnonzero(~ok)

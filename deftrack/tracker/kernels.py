@@ -423,6 +423,41 @@ def fit_grid(depth, valid, xn, yn, step, scale, jump_limit):  # pragma: no cover
     return P, smooth
 
 
+@numba.njit(**_JIT)
+def ridge_along(d, si, k, floor_m, deepest_m):  # pragma: no cover - compiled
+    """On every scan line i of ``d`` ((n_t, n) float32 deformation, -1 = invalid; a transposed view scans
+    columns), the groove's ridge within ``k`` positions of the predicted position ``si[i]`` ((n_t,) int64,
+    clipped into the line): ((n_t,) float64 centroid of the window's part above half its deepest value,
+    positions in ``d``'s columns; (n_t,) bool: the ridge counts, see ``fitting.extend_along``)."""
+    n_t, n = d.shape
+    pos = np.empty(n_t)
+    ok = np.empty(n_t, dtype=np.bool_)
+    f = np.float32
+    for i in range(n_t):
+        c = si[i]
+        peak = f(-np.inf)
+        jbest = 0
+        for j in range(2 * k + 1):
+            x = min(max(c - k + j, 0), n - 1)
+            v = d[i, x]
+            if v > peak:
+                peak, jbest = v, j
+        half = f(0.5) * peak
+        num = 0.0
+        den = 0.0
+        for j in range(2 * k + 1):
+            x = min(max(c - k + j, 0), n - 1)
+            wt = max(d[i, x] - half, f(0.0))
+            num += np.float64(wt) * x
+            den += wt
+        pos[i] = num / max(den, 1e-12)
+        centre = d[i, min(max(c, 0), n - 1)]
+        flat_bottom = peak - centre < 0.1 * deepest_m
+        ok[i] = (c >= 0 and c < n and peak >= floor_m and peak <= 1.5 * deepest_m
+                 and (abs(jbest - k) < k or flat_bottom))
+    return pos, ok
+
+
 _warm = False
 
 
@@ -445,6 +480,8 @@ def warm_up() -> float:
     d = np.zeros((4, 4), np.float32)
     for dd in (d, d.T):
         scan_maxima(dd, 1, 0.001, 3, 0.8, 8)
+    for dd in (d, d.T):
+        ridge_along(dd, np.zeros(4, np.int64), 2, 0.001, 0.01)
     pts = np.zeros(12)
     for dome in (False, True):
         trimmed_fit(pts, pts, pts, np.ones(12, bool), 0.001, dome, 5)

@@ -216,3 +216,35 @@ def test_fit_grid_equals_the_numpy_gather() -> None:
         ok &= (nb == 0) | (np.abs(nb - d[rows][:, cols]) <= limit)
     assert np.array_equal(smooth, ok[m])
     assert 0 < np.count_nonzero(~smooth) < smooth.size  # the outline's depth edges, and not everywhere
+
+
+def _ridge_along_reference(d, si, k, floor_m, deepest_m):
+    """The numpy passes the kernel replaced (``extend_along``'s windows around the predicted curve)."""
+    n_t, n_s = d.shape
+    win = clamp(si[:, None] + np.arange(-k, k + 1)[None, :], 0, n_s - 1)
+    vals = d[np.arange(n_t)[:, None], win]
+    j = vals.argmax(axis=1)
+    peak = vals[np.arange(n_t), j]
+    wts = np.maximum(vals - 0.5 * peak[:, None], 0.0)
+    s_meas = (wts * win).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12)
+    flat_bottom = peak - vals[:, k] < 0.1 * deepest_m
+    ok = ((si >= 0) & (si < n_s) & (peak >= floor_m) & (peak <= 1.5 * deepest_m)
+          & ((np.abs(j - k) < k) | flat_bottom))
+    return s_meas, ok
+
+
+@pytest.mark.parametrize("width_m", [None, 0.03])
+def test_ridge_along_equals_the_numpy_reference(width_m) -> None:
+    frame, det, surface, xn, yn = _scene(0.0, 0.35, 20.0, width_m)
+    defo = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    maxima = scan_maxima(defo, det.origin_px, "rows", 0.0015, 4)
+    # A straight line through the maxima, run past the box on both sides (clipped windows, off-box lines).
+    a, b = np.polyfit(maxima.t, maxima.s, 1)
+    t = np.arange(defo.shape[0]) + det.origin_px[1]
+    for shift in (0.0, 3.0, 40.0):
+        si = np.rint(a * t + b + shift).astype(np.int64) - det.origin_px[0]
+        pos, ok = kernels.ridge_along(defo, si, 4, 0.0015, 0.01)
+        want_pos, want_ok = _ridge_along_reference(defo, si, 4, 0.0015, 0.01)
+        assert np.array_equal(ok, want_ok)
+        assert float(np.abs(pos - want_pos).max()) <= 1e-4
+        assert 0 < np.count_nonzero(ok) or shift == 40.0
