@@ -38,6 +38,7 @@ import cv2
 
 from deftrack.core.frames import RGBDFrame
 from deftrack.synthetic.scene import SceneSpec, render
+from deftrack.tracker import kernels
 from deftrack.tracker.config import DetectionConfig, TrackerConfig
 from deftrack.tracker.detection import detect_object
 from deftrack.tracker.paper import paper_line_reference
@@ -163,12 +164,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenes", nargs="*", default=[], help="only the scenes whose label contains all of these")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
+    # The compiled kernels' one-off cost (from numba's on-disk cache, or a compile after a change), which
+    # Tracker() pays before its first frame: reported apart from the per-frame figures.
+    warm_up_s = kernels.warm_up()
     chosen = [sc for sc in SCENES if all(word in sc[0] for word in args.scenes)]
     if not chosen:
         raise SystemExit(f"--scenes {' '.join(args.scenes)}: no scene matches; the scenes are "
                          + "; ".join(sc[0] for sc in SCENES))
     results = [bench_resolution(w, h, args.repeats, cam_m, label) for label, w, h, cam_m in chosen]
-    print(json.dumps(results, indent=1) if args.json else _table(results))
+    if args.json:
+        print(json.dumps([r | {"kernels_warm_up_s": warm_up_s} for r in results], indent=1))
+    else:
+        print(f"compiled kernels (numba): loaded / compiled once in {warm_up_s:.2f} s before the first frame")
+        print(_table(results))
     return 0
 
 
