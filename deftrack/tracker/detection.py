@@ -52,7 +52,8 @@ def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int, close: bo
     """(h, w) uint8 0 / 255: the (h, w, 3) RGB pixels (any strides) within the HSV range, opened (and
     closed) with an ellipse of ``kernel_px``."""
     dlo, dhi, check_h = kernels.white_tables(tuple(cfg.hsv_low), tuple(cfg.hsv_high))
-    mask = kernels.white_mask(rgb, dlo, dhi, check_h, cfg.hsv_low[0], cfg.hsv_high[0], kernels.HSV_HDIV)
+    mask = kernels.white_mask(kernels.writable(rgb), dlo, dhi, check_h, cfg.hsv_low[0], cfg.hsv_high[0],
+                              kernels.HSV_HDIV)
     k = _kernel(kernel_px)
     if k is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)

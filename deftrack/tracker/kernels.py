@@ -458,6 +458,12 @@ def ridge_along(d, si, k, floor_m, deepest_m):  # pragma: no cover - compiled
     return pos, ok
 
 
+def writable(a: np.ndarray) -> np.ndarray:
+    """``a`` itself, or a copy when it is read-only (a frame decoded straight from a buffer): numba
+    compiles a kernel apart for read-only arrays, and ``warm_up`` prepares the writable ones only."""
+    return a if a.flags.writeable else a.copy()
+
+
 _warm = False
 
 
@@ -472,11 +478,15 @@ def warm_up() -> float:
     dlo, dhi, _ = white_tables((0, 0, 0), (179, 255, 255))
     for view in (rgb, rgb[::2, ::2]):
         white_mask(view, dlo, dhi, True, 0, 179, HSV_HDIV)
-    depth = np.ones((4, 8), np.uint16)[:, 2:6]
+    # The box's depth is a view into the frame; a box as wide as the frame is a contiguous one.
+    depths = (np.ones((4, 8), np.uint16)[:, 2:6], np.ones((4, 4), np.uint16))
     valid = np.ones((4, 4), bool)
-    for xn, yn in ((np.zeros((1, 4), np.float32), np.zeros((4, 1), np.float32)),
-                   (np.zeros((4, 4), np.float32), np.zeros((4, 4), np.float32))):
-        deformation_map(depth, valid, xn, yn, np.zeros(3), 0.0, True, np.eye(3), np.zeros(3), np.zeros(6), 1e-3)
+    grids = ((np.zeros((1, 4), np.float32), np.zeros((4, 1), np.float32)),
+             (np.zeros((4, 4), np.float32), np.zeros((4, 4), np.float32)))
+    for depth in depths:
+        for xn, yn in grids:
+            deformation_map(depth, valid, xn, yn, np.zeros(3), 0.0, True, np.eye(3), np.zeros(3), np.zeros(6), 1e-3)
+            fit_grid(depth, valid, xn, yn, 2, 1e-3, 5.0)
     d = np.zeros((4, 4), np.float32)
     for dd in (d, d.T):
         scan_maxima(dd, 1, 0.001, 3, 0.8, 8)
@@ -486,8 +496,5 @@ def warm_up() -> float:
     for dome in (False, True):
         trimmed_fit(pts, pts, pts, np.ones(12, bool), 0.001, dome, 5)
     cholesky_solve(np.eye(3), np.zeros(3))
-    for xn, yn in ((np.zeros((1, 4), np.float32), np.zeros((4, 1), np.float32)),
-                   (np.zeros((4, 4), np.float32), np.zeros((4, 4), np.float32))):
-        fit_grid(depth, valid, xn, yn, 2, 1e-3, 5.0)
     _warm = True
     return time.perf_counter() - t0

@@ -455,5 +455,5 @@ def deformation_map(z_m: np.ndarray, valid: np.ndarray, xn: np.ndarray, yn: np.n
     h, w = z_m.shape
     xn2 = np.ascontiguousarray(xn, dtype=np.float32).reshape(-1, w)
     yn2 = np.ascontiguousarray(yn, dtype=np.float32).reshape(h, -1)
-    return kernels.deformation_map(z_m, valid, xn2, yn2, lin, float(const), surface.kind == "dome", R, o, c,
-                                   float(np.float32(depth_scale_m)))
+    return kernels.deformation_map(kernels.writable(z_m), valid, xn2, yn2, lin, float(const),
+                                   surface.kind == "dome", R, o, c, float(np.float32(depth_scale_m)))

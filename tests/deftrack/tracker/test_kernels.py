@@ -248,3 +248,19 @@ def test_ridge_along_equals_the_numpy_reference(width_m) -> None:
         assert np.array_equal(ok, want_ok)
         assert float(np.abs(pos - want_pos).max()) <= 1e-4
         assert 0 < np.count_nonzero(ok) or shift == 40.0
+
+
+def test_a_read_only_frame_needs_no_kernel_compiled_on_it() -> None:
+    """A frame decoded straight from a buffer is read-only; the tracker copies what a kernel reads from it,
+    so the kernels run with the signatures ``warm_up`` prepared and give the same result."""
+    from deftrack.tracker.tracker import track_frame
+
+    kernels.warm_up()
+    frame = render(SceneSpec(groove_angle_deg=20.0, seed=5)).frame
+    want = track_frame(frame, DetectionConfig(), TrackerConfig())
+    before = {k: len(k.signatures) for k in (kernels.white_mask, kernels.deformation_map, kernels.fit_grid)}
+    frame.color_rgb.setflags(write=False)
+    frame.depth.setflags(write=False)
+    got = track_frame(frame, DetectionConfig(), TrackerConfig())
+    assert got.found and np.array_equal(got.line_px, want.line_px)
+    assert {k: len(k.signatures) for k in before} == before
