@@ -11,6 +11,7 @@ outline, and restricted to pixels with valid depth.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -46,6 +47,24 @@ def _kernel(size_px: int) -> np.ndarray | None:
     if size_px <= 1:
         return None
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size_px, size_px))
+
+
+@functools.lru_cache(maxsize=4)
+def _half_widths(size_px: int) -> np.ndarray:
+    """(size_px,) int64: the half-width of the run of ones in each row of the ellipse ``_kernel(size_px)``
+    (-1 for an empty row); [0] when there is no kernel."""
+    k = _kernel(size_px)
+    if k is None:
+        return np.zeros(1, np.int64)
+    c = k.shape[1] // 2
+    out = np.full(k.shape[0], -1, np.int64)
+    for i, row in enumerate(k):
+        cols = np.flatnonzero(row)
+        if cols.size:
+            # OpenCV's ellipse rows are runs centred on the anchor: the interval erosion relies on it.
+            assert cols[-1] - cols[0] + 1 == cols.size and cols[0] + cols[-1] == 2 * c
+            out[i] = c - cols[0]
+    return out
 
 
 def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int, close: bool = True) -> np.ndarray:
@@ -117,12 +136,11 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     cv2.fillConvexPoly(filled, hull, 1)
     bx, by, bw, bh = cv2.boundingRect(hull)
     filled = filled[by:by + bh, bx:bx + bw]
-    k = _kernel(2 * cfg.edge_erode_px + 1)
-    if k is not None:
-        filled = cv2.erode(filled, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
     X0, Y0 = x0 + bx, y0 + by
     d = depth[Y0:Y0 + bh, X0:X0 + bw]
-    aoi = filled.view(bool) & (d != 0)  # filled holds 0 / 1
+    # The hull's fill eroded by an ellipse of 2 edge_erode_px + 1 (as cv2.erode with a zero border), where
+    # there is depth: one interval per row of the convex fill.
+    aoi = kernels.eroded_convex_aoi(filled, _half_widths(2 * cfg.edge_erode_px + 1), kernels.writable(d))
     if int(np.count_nonzero(aoi)) < 3:
         return "the white object has no valid depth"
     return Detection((int(X0), int(Y0), int(bw), int(bh)), aoi, d)

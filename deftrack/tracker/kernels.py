@@ -458,6 +458,72 @@ def ridge_along(d, si, k, floor_m, deepest_m):  # pragma: no cover - compiled
     return pos, ok
 
 
+@numba.njit(**_JIT)
+def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compiled
+    """(h, w) bool: the (h, w) uint8 0/1 fill of a convex polygon, eroded by a symmetric structuring
+    element given as ``half_widths`` ((2r + 1,) int64: the half-width of its run of ones in each row, -1
+    for an empty row; ``cv2.erode`` with a zero border), and where the (h, w) ``depth`` is not 0.
+
+    A convex fill is one run per row, so the erosion is one interval per row (no pass per kernel
+    element); a row with a gap (a fill clipped at the border can have one) is checked pixel by pixel
+    through the runs of ones either side of each pixel."""
+    h, w = filled.shape
+    r = (half_widths.shape[0] - 1) // 2
+    first = np.full(h, w, dtype=np.int64)
+    last = np.full(h, -1, dtype=np.int64)
+    whole = np.ones(h, dtype=np.bool_)
+    for y in range(h):
+        n = 0
+        for x in range(w):
+            if filled[y, x]:
+                if first[y] == w:
+                    first[y] = x
+                last[y] = x
+                n += 1
+        whole[y] = n == last[y] - first[y] + 1
+    # Ones to the left / right of each pixel including it, for the rows with a gap only (no arrays the
+    # size of the box when there is none, as for a fill that lies inside the box).
+    gaps = not whole.all()
+    left = np.zeros((h, w) if gaps else (1, 1), dtype=np.int32)
+    right = np.zeros((h, w) if gaps else (1, 1), dtype=np.int32)
+    for y in range(h):
+        if not whole[y]:
+            run = 0
+            for x in range(w):
+                run = run + 1 if filled[y, x] else 0
+                left[y, x] = run
+            run = 0
+            for x in range(w - 1, -1, -1):
+                run = run + 1 if filled[y, x] else 0
+                right[y, x] = run
+    out = np.zeros((h, w), dtype=np.bool_)
+    for y in range(h):
+        lo, hi = 0, w - 1
+        exact = True
+        for dy in range(-r, r + 1):
+            hw = half_widths[dy + r]
+            if hw < 0:
+                continue
+            yy = y + dy
+            if yy < 0 or yy >= h:
+                lo, hi = 1, 0
+                break
+            lo = max(lo, first[yy] + hw)
+            hi = min(hi, last[yy] - hw)
+            exact = exact and whole[yy]
+        for x in range(max(lo, 0), min(hi, w - 1) + 1):
+            ok = depth[y, x] != 0
+            if ok and not exact:
+                for dy in range(-r, r + 1):
+                    hw = half_widths[dy + r]
+                    yy = y + dy
+                    if hw >= 0 and not whole[yy] and (left[yy, x] <= hw or right[yy, x] <= hw):
+                        ok = False
+                        break
+            out[y, x] = ok
+    return out
+
+
 def writable(a: np.ndarray) -> np.ndarray:
     """``a`` itself, or a copy when it is read-only (a frame decoded straight from a buffer): numba
     compiles a kernel apart for read-only arrays, and ``warm_up`` prepares the writable ones only."""
@@ -496,5 +562,7 @@ def warm_up() -> float:
     for dome in (False, True):
         trimmed_fit(pts, pts, pts, np.ones(12, bool), 0.001, dome, 5)
     cholesky_solve(np.eye(3), np.zeros(3))
+    for depth in depths:
+        eroded_convex_aoi(np.ones((4, 4), np.uint8), np.zeros(3, np.int64), depth)
     _warm = True
     return time.perf_counter() - t0

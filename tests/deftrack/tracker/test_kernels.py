@@ -264,3 +264,23 @@ def test_a_read_only_frame_needs_no_kernel_compiled_on_it() -> None:
     got = track_frame(frame, DetectionConfig(), TrackerConfig())
     assert got.found and np.array_equal(got.line_px, want.line_px)
     assert {k: len(k.signatures) for k in before} == before
+
+
+@pytest.mark.parametrize("erode_px", [0, 1, 3, 5])
+def test_eroded_convex_aoi_equals_opencv_erode(erode_px) -> None:
+    """Random convex hulls (also touching the box's border), eroded as cv2.erode with an ellipse and a zero
+    border, restricted to valid depth."""
+    from deftrack.tracker.detection import _half_widths, _kernel
+
+    rng = np.random.default_rng(erode_px)
+    for _ in range(40):
+        h, w = int(rng.integers(5, 80)), int(rng.integers(5, 80))
+        pts = np.column_stack([rng.integers(-5, w + 5, 12), rng.integers(-5, h + 5, 12)]).astype(np.int32)
+        filled = np.zeros((h, w), np.uint8)
+        cv2.fillConvexPoly(filled, cv2.convexHull(pts), 1)
+        depth = (rng.random((h, w)) > 0.1).astype(np.uint16) * 500
+        k = _kernel(2 * erode_px + 1)
+        want = filled if k is None else cv2.erode(filled, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        want = want.view(bool) & (depth != 0)
+        got = kernels.eroded_convex_aoi(filled, _half_widths(2 * erode_px + 1), depth)
+        assert np.array_equal(got, want)
