@@ -20,7 +20,8 @@ import numpy as np
 import pinocchio as pin
 
 from deftrack.core.transforms import check_transform, invert
-from robot.models import URModel, build_pinocchio_model, dh_transform, get_model
+from robot import ik_kernels
+from robot.models import URModel, build_pinocchio_model, get_model
 
 #: A closed-form solution is kept when its FK matches the target this well (m, rad).
 _IK_ACCEPT_POS_M = 1e-6
@@ -63,22 +64,22 @@ class URKinematics:
         self._pin = pin
         self.ur: URModel = get_model(model)
         self.model_name = model
-        self.T_flange_tcp = np.eye(4) if T_flange_tcp is None else check_transform(T_flange_tcp, "T_flange_tcp")
-        self.T_tcp_flange = invert(self.T_flange_tcp)
+        self.set_tcp(np.eye(4) if T_flange_tcp is None else T_flange_tcp)
         self.pin_model = build_pinocchio_model(self.ur)
         self.pin_data = self.pin_model.createData()
         self.flange_frame_id = self.pin_model.getFrameId("flange")
-        self.q_min = np.array(self.ur.q_min_rad)
-        self.q_max = np.array(self.ur.q_max_rad)
+        self.q_min = np.array(self.ur.q_min_rad, dtype=float)
+        self.q_max = np.array(self.ur.q_max_rad, dtype=float)
         self.qd_max = np.array(self.ur.qd_max_radps)
-        self._d = np.array(self.ur.d_m)
-        self._a = np.array(self.ur.a_m)
-        self._alpha = np.array(self.ur.alpha_rad)
+        self._d = np.array(self.ur.d_m, dtype=float)
+        self._a = np.array(self.ur.a_m, dtype=float)
+        self._alpha = np.array(self.ur.alpha_rad, dtype=float)
 
     def set_tcp(self, T_flange_tcp: np.ndarray) -> None:
         """Replace the TCP offset (4, 4)."""
-        self.T_flange_tcp = check_transform(T_flange_tcp, "T_flange_tcp")
-        self.T_tcp_flange = invert(self.T_flange_tcp)
+        # Contiguous float64: the compiled kernels take them as they are.
+        self.T_flange_tcp = np.ascontiguousarray(check_transform(T_flange_tcp, "T_flange_tcp"), dtype=float)
+        self.T_tcp_flange = np.ascontiguousarray(invert(self.T_flange_tcp), dtype=float)
 
     # ----------------------------------------------------------------------------------- forward
     def fk(self, q: np.ndarray) -> np.ndarray:
@@ -141,59 +142,6 @@ class URKinematics:
         return [ConfigSignature(int(a), int(b), int(c)) for a, b, c in zip(shoulder, elbow, wrist, strict=True)]
 
     # ----------------------------------------------------------------------------------- inverse
-    def _dh(self, i: int, q: float) -> np.ndarray:
-        return dh_transform(self._d[i], self._a[i], self._alpha[i], q)
-
-    def _closed_form(self, T06: np.ndarray, q6_default: float) -> list[np.ndarray]:
-        """Up to 8 closed-form solutions for ``T_base_flange`` (wrist centre -> q1, q5, q6, then the planar
-        two-link shoulder/elbow -> q2, q3, q4). Unreachable branches are dropped;
-        at a wrist singularity (sin q5 = 0) q6 is not determined and ``q6_default`` is used."""
-        d4, d6 = self._d[3], self._d[5]
-        a2, a3 = self._a[1], self._a[2]
-        p06 = T06[:3, 3]
-        p05 = p06 - d6 * T06[:3, 2]
-        r05 = math.hypot(p05[0], p05[1])
-        if r05 < abs(d4) - 1e-12:
-            return []
-        phi1 = math.atan2(p05[1], p05[0])
-        phi2 = math.acos(min(1.0, abs(d4) / max(r05, 1e-12)))
-        T60 = invert(T06)
-        out: list[np.ndarray] = []
-        for s1 in (1.0, -1.0):
-            q1 = phi1 + s1 * phi2 + math.pi / 2
-            c1, s1_ = math.cos(q1), math.sin(q1)
-            c5 = (p06[0] * s1_ - p06[1] * c1 - d4) / d6
-            if abs(c5) > 1.0 + 1e-9:
-                continue
-            c5 = max(-1.0, min(1.0, c5))
-            for s5 in (1.0, -1.0):
-                q5 = s5 * math.acos(c5)
-                sin5 = math.sin(q5)
-                if abs(sin5) < 1e-9:
-                    q6 = q6_default
-                else:
-                    q6 = math.atan2((-T60[1, 0] * s1_ + T60[1, 1] * c1) / sin5,
-                                    (T60[0, 0] * s1_ - T60[0, 1] * c1) / sin5)
-                T01 = self._dh(0, q1)
-                T45 = self._dh(4, q5)
-                T56 = self._dh(5, q6)
-                T14 = invert(T01) @ T06 @ invert(T45 @ T56)
-                # Frame 1's x-y plane is the arm plane; z of p14 is the constant d4 offset.
-                p14x, p14y = T14[0, 3], T14[1, 3]
-                r14 = math.hypot(p14x, p14y)
-                c3 = (r14 * r14 - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
-                if abs(c3) > 1.0 + 1e-9 or r14 < 1e-12:
-                    continue
-                c3 = max(-1.0, min(1.0, c3))
-                for s3 in (1.0, -1.0):
-                    q3 = s3 * math.acos(c3)
-                    q2 = math.atan2(p14y, p14x) - math.atan2(a3 * math.sin(q3), a2 + a3 * math.cos(q3))
-                    T13 = self._dh(1, q2) @ self._dh(2, q3)
-                    T34 = invert(T13) @ T14
-                    q4 = math.atan2(T34[1, 0], T34[0, 0])
-                    out.append(np.array([_wrap_pi(v) for v in (q1, q2, q3, q4, q5, q6)]))
-        return out
-
     def refine(self, T_base_tcp: np.ndarray, q: np.ndarray, iterations: int = 10,
                damping: float = 1e-6) -> np.ndarray:
         """Polish ``q`` towards ``T_base_tcp`` by damped least squares on Pinocchio's Jacobian."""
@@ -219,19 +167,25 @@ class URKinematics:
         return dp, dr
 
     def ik_all(self, T_base_tcp: np.ndarray, q6_default: float = 0.0) -> list[np.ndarray]:
-        """Every IK solution (up to 8) for the TCP pose ``T_base_tcp`` (4, 4), angles in (-pi, pi],
-        each verified by FK to 1 micrometre / 1 microradian."""
-        T_base_tcp = check_transform(T_base_tcp, "T_base_tcp")
-        T06 = T_base_tcp @ self.T_tcp_flange
+        """Every IK solution (up to 8) for the TCP pose ``T_base_tcp`` (4, 4), angles in (-pi, pi]: the
+        closed form (wrist centre -> q1, q5, q6, then the planar shoulder/elbow -> q2, q3, q4;
+        :func:`robot.ik_kernels.closed_form`), each verified by FK; at a wrist singularity (sin q5 = 0) q6
+        is not determined and ``q6_default`` is used. A candidate that rounding (acos/asin near +-1) left
+        further than 1e-10 from the pose is polished on the Jacobian and kept when within 1 micrometre /
+        1 microradian."""
+        T_base_tcp = np.ascontiguousarray(check_transform(T_base_tcp, "T_base_tcp"), dtype=float)
+        Q, valid, exact = np.zeros((8, 6)), np.zeros(8, dtype=bool), np.zeros(8, dtype=bool)
+        ik_kernels.solutions(T_base_tcp, float(q6_default), self._d, self._a, self._alpha, self.T_flange_tcp,
+                             self.T_tcp_flange, Q, valid, exact, np.zeros((10, 4, 4)), np.zeros((8, 4, 4)))
         sols = []
-        for q in self._closed_form(T06, q6_default):
-            dp, dr = self.pose_error(q, T_base_tcp)
-            if dp > 1e-10 or dr > 1e-10:
-                # Rounding near a singularity (acos/asin at +-1): polish on the Jacobian.
+        for c in np.flatnonzero(valid).tolist():
+            q = Q[c]
+            if not exact[c]:
                 q = np.array([_wrap_pi(v) for v in self.refine(T_base_tcp, q, iterations=3)])
                 dp, dr = self.pose_error(q, T_base_tcp)
-            if dp < _IK_ACCEPT_POS_M and dr < _IK_ACCEPT_ROT_RAD:
-                sols.append(q)
+                if not (dp < _IK_ACCEPT_POS_M and dr < _IK_ACCEPT_ROT_RAD):
+                    continue
+            sols.append(q)
         return sols
 
     def _nearest_turn(self, q: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
@@ -276,186 +230,36 @@ class URKinematics:
         return q
 
     # ----------------------------------------------------------------------------------- batched
-    def _dh_batch(self, i: int, q: np.ndarray) -> np.ndarray:
-        """(N, 4, 4) DH transforms of joint ``i`` at angles ``q`` (N,)."""
-        d, a, alpha = self._d[i], self._a[i], self._alpha[i]
-        cq, sq = np.cos(q), np.sin(q)
-        ca, sa = math.cos(alpha), math.sin(alpha)
-        T = np.zeros((len(q), 4, 4))
-        T[:, 0, 0], T[:, 0, 1], T[:, 0, 2], T[:, 0, 3] = cq, -sq * ca, sq * sa, a * cq
-        T[:, 1, 0], T[:, 1, 1], T[:, 1, 2], T[:, 1, 3] = sq, cq * ca, -cq * sa, a * sq
-        T[:, 2, 1], T[:, 2, 2], T[:, 2, 3] = sa, ca, d
-        T[:, 3, 3] = 1.0
-        return T
-
     def fk_batch(self, Q: np.ndarray) -> np.ndarray:
         """(N, 4, 4) ``T_base_tcp`` at joints ``Q`` (N, 6) rad (the DH product, as :meth:`fk_tcp`)."""
-        Q = np.asarray(Q, dtype=float).reshape(-1, 6)
-        n = len(Q)
-        # The product T = DH_0 DH_1 ... DH_5 column by column: right-multiplying by a DH transform mixes the
-        # columns (x, y, z, origin) with the joint's cos / sin, which is cheap on (n, 3) columns.
-        C = np.cos(Q)
-        S = np.sin(Q)
-        x = np.zeros((n, 3))
-        x[:, 0] = 1.0
-        y = np.zeros((n, 3))
-        y[:, 1] = 1.0
-        z = np.zeros((n, 3))
-        z[:, 2] = 1.0
-        o = np.zeros((n, 3))
-        for i in range(6):
-            c, s = C[:, i:i + 1], S[:, i:i + 1]
-            ca, sa = math.cos(self._alpha[i]), math.sin(self._alpha[i])
-            xr = c * x + s * y   # the joint's turn about z
-            yr = c * y - s * x
-            o = o + self._a[i] * xr + self._d[i] * z
-            x, y, z = xr, ca * yr + sa * z, ca * z - sa * yr
-        # Then the TCP offset, likewise by columns (a batched 4x4 product costs a matrix call per row).
-        R, p = self.T_flange_tcp[:3, :3], self.T_flange_tcp[:3, 3]
-        T = np.zeros((n, 4, 4))
-        for j in range(3):
-            T[:, :3, j] = x * R[0, j] + y * R[1, j] + z * R[2, j]
-        T[:, :3, 3] = o + x * p[0] + y * p[1] + z * p[2]
-        T[:, 3, 3] = 1.0
-        return T
-
-    def _closed_form_batch(self, T06: np.ndarray, q6_default: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`_closed_form` over N flange poses (N, 4, 4) at once: (N, 8, 6) candidates in the same branch
-        order, (N, 8) whether each branch exists, (N,) whether any candidate sits at a wrist singularity."""
-        n = len(T06)
-        d4, d6 = self._d[3], self._d[5]
-        a2, a3 = self._a[1], self._a[2]
-        p06 = T06[:, :3, 3]
-        p05 = p06 - d6 * T06[:, :3, 2]
-        r05 = np.hypot(p05[:, 0], p05[:, 1])
-        ok0 = r05 >= abs(d4) - 1e-12
-        phi1 = np.arctan2(p05[:, 1], p05[:, 0])
-        phi2 = np.arccos(np.minimum(1.0, abs(d4) / np.maximum(r05, 1e-12)))
-        R60 = np.transpose(T06[:, :3, :3], (0, 2, 1))
-        Q = np.zeros((n, 8, 6))
-        valid = np.zeros((n, 8), dtype=bool)
-        singular = np.zeros(n, dtype=bool)
-        inv = _invert_batch
-        col = 0
-        for s1 in (1.0, -1.0):
-            q1 = phi1 + s1 * phi2 + math.pi / 2
-            c1, sn1 = np.cos(q1), np.sin(q1)
-            c5 = (p06[:, 0] * sn1 - p06[:, 1] * c1 - d4) / d6
-            ok1 = ok0 & (np.abs(c5) <= 1.0 + 1e-9)
-            c5 = np.clip(c5, -1.0, 1.0)
-            T01i = inv(self._dh_batch(0, q1))
-            for s5 in (1.0, -1.0):
-                q5 = s5 * np.arccos(c5)
-                sin5 = np.sin(q5)
-                sing = np.abs(sin5) < 1e-9
-                singular |= sing & ok1
-                safe5 = np.where(sing, 1.0, sin5)
-                q6 = np.where(sing, q6_default,
-                              np.arctan2((-R60[:, 1, 0] * sn1 + R60[:, 1, 1] * c1) / safe5,
-                                         (R60[:, 0, 0] * sn1 - R60[:, 0, 1] * c1) / safe5))
-                T14 = T01i @ T06 @ inv(self._dh_batch(4, q5) @ self._dh_batch(5, q6))
-                p14x, p14y = T14[:, 0, 3], T14[:, 1, 3]
-                r14 = np.hypot(p14x, p14y)
-                c3 = (r14 * r14 - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
-                ok2 = ok1 & (np.abs(c3) <= 1.0 + 1e-9) & (r14 >= 1e-12)
-                c3 = np.clip(c3, -1.0, 1.0)
-                for s3 in (1.0, -1.0):
-                    q3 = s3 * np.arccos(c3)
-                    q2 = np.arctan2(p14y, p14x) - np.arctan2(a3 * np.sin(q3), a2 + a3 * np.cos(q3))
-                    T34 = inv(self._dh_batch(1, q2) @ self._dh_batch(2, q3)) @ T14
-                    q4 = np.arctan2(T34[:, 1, 0], T34[:, 0, 0])
-                    Q[:, col] = np.column_stack([q1, q2, q3, q4, q5, q6])
-                    valid[:, col] = ok2
-                    col += 1
-        # Angles in (-pi, pi] as _wrap_pi gives them.
-        W = np.remainder(Q + math.pi, _TWO_PI) - math.pi
-        W = np.where(W <= -math.pi, W + _TWO_PI, W)
-        return W, valid, singular
+        Q = np.ascontiguousarray(np.asarray(Q, dtype=float).reshape(-1, 6))
+        return ik_kernels.fk_batch(Q, self._d, self._a, self._alpha, self.T_flange_tcp)
 
     def ik_path(self, T_path: np.ndarray | list[np.ndarray], q_start: np.ndarray) -> list[np.ndarray | None]:
         """The joints along a path of TCP poses (N, 4, 4), each the solution nearest the previous one (the
         first nearest ``q_start`` (6,) rad): what calling :meth:`ik` sample by sample gives, with the
-        closed form, the FK check and the choice done for all samples at once. A sample without a solution
-        is None, and the next one is chosen nearest the last solved. Samples the batch cannot settle alone
-        (a wrist singularity, a candidate needing the Jacobian polish) go through :meth:`ik`."""
-        Ts = np.asarray(T_path, dtype=float).reshape(-1, 4, 4)
+        closed form, the FK check and the choice compiled (:func:`robot.ik_kernels.ik_walk`). A sample
+        without a solution is None, and the next one is chosen nearest the last solved. Samples the kernel
+        cannot settle alone (a wrist singularity, a candidate needing the Jacobian polish) go through
+        :meth:`ik`."""
+        Ts = np.ascontiguousarray(np.asarray(T_path, dtype=float).reshape(-1, 4, 4))
         n = len(Ts)
         if n == 0:
             return []
-        q_prev = np.asarray(q_start, dtype=float).reshape(6)
-        T06 = Ts @ self.T_tcp_flange
-        Q, valid, singular = self._closed_form_batch(T06, float(q_prev[5]))
-        # The FK check of every candidate (as ik_all does): 1e-10 m / rad, else the per-pose path decides.
-        F = self.fk_batch(Q.reshape(-1, 6)).reshape(n, 8, 4, 4)
-        dp = np.linalg.norm(F[:, :, :3, 3] - Ts[:, None, :3, 3], axis=2)
-        # Rerr = F_R^T T_R per candidate, by columns (its trace and antisymmetric part only).
-        Fx, Fy, Fz = F[:, :, :3, 0], F[:, :, :3, 1], F[:, :, :3, 2]
-        Tx, Ty, Tz = Ts[:, None, :3, 0], Ts[:, None, :3, 1], Ts[:, None, :3, 2]
-        trace = (Fx * Tx).sum(-1) + (Fy * Ty).sum(-1) + (Fz * Tz).sum(-1)
-        skew = np.stack([(Fz * Ty).sum(-1) - (Fy * Tz).sum(-1), (Fx * Tz).sum(-1) - (Fz * Tx).sum(-1),
-                         (Fy * Tx).sum(-1) - (Fx * Ty).sum(-1)], axis=-1)
-        dr = np.where(trace > 1.0, 0.5 * np.linalg.norm(skew, axis=2), np.inf)
-        exact = valid & (dp <= 1e-10) & (dr <= 1e-10)
-        doubtful = (valid & ~exact).any(axis=1) | singular
-        out: list[np.ndarray | None] = []
+        q_prev = np.array(q_start, dtype=float).reshape(6)  # a copy: the walk moves it along
+        out = np.zeros((n, 6))
+        status = np.full(n, ik_kernels.NOT_REACHED, dtype=np.int8)
         i = 0
         while i < n:
-            if doubtful[i]:
-                q, branch = self.ik(Ts[i], q_prev), -1
-            else:
-                q, branch = self._pick(Q[i:i + 1], exact[i:i + 1], q_prev[None, :])
-                q, branch = (q[0], int(branch[0])) if branch[0] >= 0 else (None, -1)
-            out.append(q)
-            i += 1
-            if q is None:
-                continue
-            q_prev = q
-            if branch < 0:
-                continue
-            # Ahead on the same branch, all at once: the joints unwrapped sample to sample, then confirmed
-            # to be what the choice sample by sample would have made; the first sample where not, and
-            # anything doubtful, goes back to that choice.
-            j = i
-            while j < n and not doubtful[j] and exact[j, branch]:
-                j += 1
-            if j == i:
-                continue
-            seq = Q[i:j, branch]
-            steps = np.round((np.vstack([q_prev[None, :], seq[:-1]]) - seq) / _TWO_PI)
-            turns = np.cumsum(steps, axis=0)
-            chosen = seq + _TWO_PI * turns
-            prev = np.vstack([q_prev[None, :], chosen[:-1]])
-            picked, br = self._pick(Q[i:j], exact[i:j], prev)
-            good = (br == branch) & np.all(np.abs(picked - chosen) <= 1e-12, axis=1)
-            m = len(good) if good.all() else int(np.argmin(good))
-            if m:
-                out.extend(picked[:m])
-                q_prev = picked[m - 1]
-                i += m
-        return out
-
-    def _pick(self, Q: np.ndarray, exact: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For M samples: candidates ``Q`` (M, 8, 6), which are solutions ``exact`` (M, 8), the joints before
-        each ``q_prev`` (M, 6). Returns (M, 6) the solution :meth:`ik` picks (nearest, max joint difference,
-        each joint on its turn nearest the previous joints, one turn back when that is outside the limits)
-        and (M,) its branch, -1 where none is inside the limits."""
-        lo, hi = self.q_min, self.q_max
-        qs = Q + _TWO_PI * np.round((q_prev[:, None, :] - Q) / _TWO_PI)
-        qs = np.where(qs > hi, qs - _TWO_PI, qs)
-        qs = np.where(qs < lo, qs + _TWO_PI, qs)
-        ok = exact & ((qs >= lo) & (qs <= hi)).all(axis=2)
-        cost = np.where(ok, np.abs(qs - q_prev[:, None, :]).max(axis=2), np.inf)
-        br = np.argmin(cost, axis=1)
-        rows = np.arange(len(Q))
-        br = np.where(ok[rows, br], br, -1)
-        return qs[rows, np.maximum(br, 0)], br
-
-
-def _invert_batch(T: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) inverses of rigid transforms (N, 4, 4)."""
-    Ti = np.zeros_like(T)
-    Rt = np.transpose(T[:, :3, :3], (0, 2, 1))
-    Ti[:, :3, :3] = Rt
-    Ti[:, :3, 3] = -(Rt @ T[:, :3, 3:4])[:, :, 0]  # a batched product: einsum is several times slower here
-    Ti[:, 3, 3] = 1.0
-    return Ti
+            i = ik_kernels.ik_walk(Ts, i, q_prev, self._d, self._a, self._alpha, self.T_flange_tcp,
+                                   self.T_tcp_flange, self.q_min, self.q_max, out, status)
+            if i < n:
+                q = self.ik(Ts[i], q_prev)
+                if q is None:
+                    status[i] = ik_kernels.NO_SOLUTION
+                else:
+                    status[i] = ik_kernels.SOLVED
+                    out[i] = q
+                    q_prev[:] = q
+                i += 1
+        return [out[k] if status[k] == ik_kernels.SOLVED else None for k in range(n)]

@@ -72,17 +72,13 @@ def joint_move_target(kin: URKinematics, T_target: np.ndarray, q_now: np.ndarray
     those with the shoulder and elbow of ``q_now`` when there is one (a joint move that swings the elbow
     over is never the nearest a person means), otherwise among all; None when there is none."""
     q_now = np.asarray(q_now, dtype=float).reshape(6)
-    sig = kin.signature(q_now)
-    best, best_same = None, None
-    cost, cost_same = np.inf, np.inf
-    for q in kin.ik_all(T_target, q6_default=q_now[5]):
-        qs = kin._nearest_turn(q, q_now)
-        if qs is None:
-            continue
-        c = float(np.max(np.abs(qs - q_now)))
-        s = kin.signature(qs)
-        if c < cost:
-            best, cost = qs, c
-        if (s.shoulder, s.elbow) == (sig.shoulder, sig.elbow) and c < cost_same:
-            best_same, cost_same = qs, c
-    return best_same if best_same is not None else best
+    turned = [qs for q in kin.ik_all(T_target, q6_default=q_now[5])
+              if (qs := kin._nearest_turn(q, q_now)) is not None]
+    if not turned:
+        return None
+    sig, *sigs = kin.signatures(np.array([q_now, *turned]))
+    cost = [float(np.max(np.abs(qs - q_now))) for qs in turned]
+    same = [k for k, s in enumerate(sigs) if (s.shoulder, s.elbow) == (sig.shoulder, sig.elbow)]
+    # The first of the nearest, as a scan over the solutions in order finds it.
+    pick = min(same or range(len(turned)), key=cost.__getitem__)
+    return turned[pick]
