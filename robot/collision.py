@@ -34,6 +34,8 @@ from robot.cell_geometry import Part
 
 #: Chain indices of the wrists; the wrists are designed not to reach one another.
 _WRIST_INDICES = (4, 5, 6)
+#: The groups of parts that move with the joints (the base, among the arm's links, stands still).
+_MOVING = ("arm", "tool", "tool_tip")
 
 
 @dataclass
@@ -47,6 +49,8 @@ class Clearance:
     other_group : the other part's group (cell, object, arm, tool).
     n_checked   : configurations checked along the move.
     credit_m    : the clearance the pair is allowed to use up (the tool at the object: all of it).
+    to_cell     : for a whole move, its closest approach to the cell (table, camera, object, obstacles) alone;
+    to_self     : and between the arm's own parts (links, tool) alone; None where no such pair is checked.
     """
 
     move: str
@@ -58,6 +62,8 @@ class Clearance:
     n_checked: int
     credit_m: float = 0.0
     ok: bool = True
+    to_cell: Clearance | None = None
+    to_self: Clearance | None = None
 
     @property
     def clearance_m(self) -> float:
@@ -104,8 +110,11 @@ def _coal_shape(part: Part):
 
 def _paired(a: Part, b: Part) -> bool:
     """Whether a and b are checked against each other at all."""
-    moving = ("arm", "tool", "tool_tip")
+    moving = _MOVING
     if a.group not in moving and b.group not in moving:
+        return False
+    if a.joint == 0 and b.joint == 0:
+        # Both fixed (the base and the cell): no motion changes their distance.
         return False
     if a.group not in moving or b.group not in moving:
         fixed = a if a.group not in moving else b
@@ -121,6 +130,25 @@ def _paired(a: Part, b: Part) -> bool:
     if {a.index, b.index} == {3, 5}:
         return False
     return not (a.index in _WRIST_INDICES and b.index in _WRIST_INDICES)
+
+
+@dataclass
+class _Group:
+    """Pairs of :meth:`CellCollision.check_path` measured together: one moving part against the parts on one
+    other joint (0: the cell and the base).
+
+    pairs : pair indices.   lever : (6,) m per rad of each joint, bounding how fast the two sides close in.
+    full, cut : (GeometryData with only these pairs active, live results per pair index); ``cut`` leaves out
+    the tool tip against the object (None when nothing is left).   flange_arm : for a part on the last link
+    against the cell, the distance (m) from the flange origin to its farthest point, else None.
+    own : 1 when all are the arm's own pairs, 0 when none is, -1 when some are (each pair's result is read)."""
+
+    pairs: list[int]
+    lever: np.ndarray
+    full: tuple | None
+    cut: tuple | None
+    flange_arm: float | None
+    own: int
 
 
 class CellCollision:
@@ -152,20 +180,14 @@ class CellCollision:
                     self.geom_model.addCollisionPair(pin.CollisionPair(i, j))
                     pairs.append((i, j))
         self.pairs = pairs
+        # Every pair active, for distances(); the groups of check_path have their own data.
         self.geom_data = pin.GeometryData(self.geom_model)
-        # A live view of the results (reading the property again copies the whole vector each time).
-        self._results = self.geom_data.distanceResults
-        # Pairs of two moving parts use up their gap twice as fast as a moving part and a fixed one: a second
-        # GeometryData holds them, so each kind gets its own step.
-        self._self_pair = np.array([parts[i].joint > 0 and parts[j].joint > 0 for i, j in pairs], dtype=bool)
-        self._gd_self = pin.GeometryData(self.geom_model)
-        self._res_self = self._gd_self.distanceResults
-        for k in range(len(pairs)):
-            (self.geom_data if self._self_pair[k] else self._gd_self).deactivateCollisionPair(k)
-        # The tip may be inside the object while it cuts: those pairs are masked in the cutting moves.
+        self._results = self.geom_data.distanceResults  # a live view (reading the property copies the vector)
+        # The arm's own pairs (a link against a link or the tool; the base among them), reported apart.
+        self._own = np.array([parts[i].group in _MOVING and parts[j].group in _MOVING for i, j in pairs], dtype=bool)
+        # The tip may be inside the object while it cuts: those pairs are left out of the cutting moves.
         self._tip_object = np.array([{parts[i].group, parts[j].group} == {"tool_tip", "object_tool"}
                                      for i, j in pairs], dtype=bool)
-        self._set_tip_in_object(False)
         # Lever arm of each joint: the farthest any part downstream of it can be from its axis (metres).
         self._lever_m = self._levers()
         self._build_groups()
@@ -181,35 +203,56 @@ class CellCollision:
         chain = sum(float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(k + 1, part.joint + 1))
         return chain + part.extent_m
 
+    def _round_about_joint_1(self, part: Part) -> bool:
+        """Whether the fixed ``part`` is symmetric about joint 1's axis (a half-space whose normal is the axis,
+        a cylinder or capsule on the axis), so that turning joint 1 leaves every distance to it as it was."""
+        if part.joint != 0 or self.pin_model.njoints < 2:
+            return False
+        J1 = self.pin_model.jointPlacements[1]
+        axis, origin = J1.rotation[:, 2], J1.translation
+        T = part.T_joint_part
+        along = float(np.linalg.norm(np.cross(T[:3, 2], axis))) < 1e-12
+        if part.kind == "halfspace":
+            return along
+        if part.kind in ("cylinder", "capsule"):
+            return along and float(np.linalg.norm(np.cross(T[:3, 3] - origin, axis))) < 1e-12
+        return False
+
     def _build_groups(self) -> None:
-        """The pair groups of :meth:`check_path`: one per (moving part, the joint of the part it is checked
-        against; 0 for the cell), each in its own ``GeometryData`` (so ``computeDistances`` gives the
-        group's closest pair), with its lever arms (6,): joint k's for k between the two parts."""
+        """The pair groups of :meth:`check_path` (:class:`_Group`): one per moving part and the joint of the
+        parts it is checked against (0 for the cell and the base): one query measures them all."""
         keys: dict[tuple[int, int], list[int]] = {}
         for k, (i, j) in enumerate(self.pairs):
             a, b = (i, j) if self.parts[i].joint <= self.parts[j].joint else (j, i)
             keys.setdefault((b, self.parts[a].joint), []).append(k)
         d6 = float(np.linalg.norm(self.pin_model.jointPlacements[6].translation)) if self.pin_model.njoints > 6 else 0.0
-        self._groups = []
+        self._groups: list[_Group] = []
         for (b, ja), ks in keys.items():
             part = self.parts[b]
+            # A turn of joint 1 carries the part round an axis every part it is checked against here is
+            # symmetric about (the base's cylinder, the table): their distances stay as they were.
+            others = [self.parts[i if i != b else j] for i, j in (self.pairs[k] for k in ks)]
+            first = 2 if ja == 0 and all(self._round_about_joint_1(o) for o in others) else ja + 1
             lever = np.zeros(6)
-            for k in range(ja + 1, part.joint + 1):
+            for k in range(first, part.joint + 1):
                 lever[k - 1] = self._chain_lever_m(k, part)
-            tip = [k for k in ks if self._tip_object[k]]
             gd_all = self._group_data(ks)
-            gd_cut = self._group_data([k for k in ks if not self._tip_object[k]]) if tip else gd_all
+            cut = [k for k in ks if not self._tip_object[k]]
+            gd_cut = self._group_data(cut) if len(cut) < len(ks) else gd_all
             # Parts on the last link, against the cell: rigid with the flange, bounded by its travel and turn
             # (distance from the flange origin to the part's farthest point).
             flange_arm = None
             if ja == 0 and part.joint == 6:
                 c = part.T_joint_part[:3, 3] - np.array([0.0, 0.0, d6])
                 flange_arm = float(np.linalg.norm(c)) + part.extent_m - float(np.linalg.norm(part.T_joint_part[:3, 3]))
-            self._groups.append((ks, lever, gd_all, gd_cut, flange_arm))
-        self._group_lever = np.array([g[1] for g in self._groups]).reshape(-1, 6)
+            own = self._own[ks]
+            kind = 1 if own.all() else (0 if not own.any() else -1)
+            self._groups.append(_Group(ks, lever, gd_all, gd_cut, flange_arm, kind))
+        self._group_lever = np.array([g.lever for g in self._groups]).reshape(-1, 6)
 
     def _group_data(self, ks: list[int]):
-        """A ``GeometryData`` with only the pairs ``ks`` active (None when there are none)."""
+        """(``GeometryData`` with only the pairs ``ks`` active, a live view of each pair's result), None when
+        there are none."""
         if not ks:
             return None
         gd = pin.GeometryData(self.geom_model)
@@ -217,7 +260,10 @@ class CellCollision:
         for k in range(len(self.pairs)):
             if k not in keep:
                 gd.deactivateCollisionPair(k)
-        return gd, gd.distanceResults
+        # Views made once: reading a result through one is several times cheaper than indexing the results
+        # vector after every query.
+        res = gd.distanceResults
+        return gd, [res[k] for k in range(len(self.pairs))]
 
     def set_object_box(self, min_m, max_m) -> None:
         """Move the object's box (parts ``object`` and ``object:tool``) to (min (3,), max (3,)), base frame,
@@ -260,39 +306,13 @@ class CellCollision:
 
     def distances(self, q: np.ndarray) -> np.ndarray:
         """(P,) distance of every checked pair at joints ``q`` (6,) rad, metres (negative: overlapping)."""
-        self._set_tip_in_object(False)
-        q = np.asarray(q, dtype=float)
-        pin.computeDistances(self.pin_model, self.pin_data, self.geom_model, self.geom_data, q)
-        pin.computeDistances(self.pin_model, self.pin_data, self.geom_model, self._gd_self, q)
-        return np.array([(b if s else a).min_distance
-                         for a, b, s in zip(self._results, self._res_self, self._self_pair, strict=True)])
-
-    def closest(self, q: np.ndarray) -> tuple[float, int, float]:
-        """(distance m, pair index) of the closest active pair at joints ``q`` (6,) rad, and how far (m) any
-        point of the arm may move before something could come within the clearance unseen."""
-        c = self.min_clearance_m
-        d_cell, d_self, k_cell, k_self = np.inf, np.inf, -1, -1
-        if self._n_cell:
-            k_cell = pin.computeDistances(self.pin_model, self.pin_data, self.geom_model, self.geom_data, q)
-            d_cell = self._results[k_cell].min_distance
-        if self._n_self:
-            k_self = pin.computeDistances(self.pin_model, self.pin_data, self.geom_model, self._gd_self, q)
-            d_self = self._res_self[k_self].min_distance
-        budget = max(c, min(d_cell - c, 0.5 * (d_self - c)))
-        return (d_cell, k_cell, budget) if d_cell <= d_self else (d_self, k_self, budget)
-
-    def _set_tip_in_object(self, allowed: bool) -> None:
-        for k in np.flatnonzero(self._tip_object):
-            if allowed:
-                self.geom_data.deactivateCollisionPair(int(k))
-            else:
-                self.geom_data.activateCollisionPair(int(k))
-        self._n_cell = int((~self._self_pair).sum() - (self._tip_object.sum() if allowed else 0))
-        self._n_self = int(self._self_pair.sum())
+        pin.computeDistances(self.pin_model, self.pin_data, self.geom_model, self.geom_data, np.asarray(q, dtype=float))
+        return np.array([self._results[k].min_distance for k in range(len(self.pairs))])
 
     def check_path(self, q_knots: np.ndarray, fractions: np.ndarray, move: str,
                    tip_may_enter_object: bool = False, flange_poses: np.ndarray | None = None) -> Clearance:
-        """The closest approach along the joint path through ``q_knots`` (N, 6) rad, straight between knots.
+        """The closest approach along the joint path through ``q_knots`` (N, 6) rad, straight between knots,
+        with the closest approach to the cell and between the arm's own parts in ``to_cell`` / ``to_self``.
 
         fractions : (N,) how far along the move each knot is (0..1), for the report.
         tip_may_enter_object : the cutting moves, where the tool tip is meant to be in the object.
@@ -301,14 +321,16 @@ class CellCollision:
         """
         Q = np.asarray(q_knots, dtype=float).reshape(-1, 6)
         F = np.asarray(fractions, dtype=float).reshape(-1)
-        best = Clearance(move, np.inf, 0.0, "", "", "cell", 0)
         groups = []
-        for g, (_ks, _lever, gd_all, gd_cut, _arm) in enumerate(self._groups):
-            gd = gd_cut if tip_may_enter_object else gd_all
+        for g, grp in enumerate(self._groups):
+            gd = grp.cut if tip_may_enter_object else grp.full
             if gd is not None:
-                groups.append((g, gd[0], gd[1]))
+                ks = [k for k in grp.pairs if not (tip_may_enter_object and self._tip_object[k])]
+                groups.append((g, gd[0], gd[1], ks, grp.own))
+        own_of = self._own.astype(int).tolist()
+        best = [Clearance(move, np.inf, 0.0, "", "", "cell", 0), Clearance(move, np.inf, 0.0, "", "", "arm", 0)]
         if not groups:
-            return best
+            return self._summary(best, 0)
         N = len(Q)
         V = np.diff(Q, axis=0)
         # Per group, how far its moving part may have moved against the other since the first knot (m).
@@ -320,22 +342,24 @@ class CellCollision:
                 travel = np.linalg.norm(np.diff(Tf[:, :3, 3], axis=0), axis=1)
                 Rrel = np.einsum("nji,njk->nik", Tf[:-1, :3, :3], Tf[1:, :3, :3])
                 turn = np.arccos(np.clip(0.5 * (np.trace(Rrel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
-                for g, (_ks, _lever, _a, _c, arm) in enumerate(self._groups):
-                    if arm is not None:
-                        B[1:, g] = np.cumsum(travel + turn * arm)
+                for g, grp in enumerate(self._groups):
+                    if grp.flange_arm is not None:
+                        B[1:, g] = np.cumsum(travel + turn * grp.flange_arm)
         # Plain Python from here: the loop runs a few hundred times per trajectory, on scalars.
         rows = B.T.tolist()
+        Fl = F.tolist()
         G = len(rows)
         due = [math.inf] * G
         last = [0.0] * G
         data_of: list = [None] * G
-        for g, gd, res in groups:
+        for g, gd, res, ks, own in groups:
             due[g] = 0.0
-            data_of[g] = (gd, res)
+            data_of[g] = (gd, res, own, ks)
         model, data, gm, c = self.pin_model, self.pin_data, self.geom_model, self.min_clearance_m
+        compute = pin.computeDistances
         end_t = float(N - 1)
         seen: list[tuple[float, float] | None] = [None] * G  # per group: last distance, bound there
-        n = 0
+        n = n_eval = 0
         while True:
             t = min(due)
             if not t <= end_t:
@@ -346,15 +370,23 @@ class CellCollision:
             n += 1
             for g in range(G):
                 # Due now, or in the last fifth of its step: measured together, fewer configurations.
-                if due[g] == math.inf or due[g] - t > 0.2 * (due[g] - last[g]):
+                dg = due[g]
+                if dg == math.inf or dg - t > 0.2 * (dg - last[g]):
                     continue
-                gd, res = data_of[g]
-                self.n_evaluations += 1
-                i = pin.computeDistances(model, data, gm, gd, q)
+                gd, res, own, ks = data_of[g]
+                n_eval += 1
+                i = compute(model, data, gm, gd, q)
                 d = res[i].min_distance
-                if d < best.distance_m:
-                    frac = F[k] + u * (F[k + 1] - F[k]) if N > 1 else F[0]
-                    best = self._clearance(move, d, frac, i)
+                if own < 0:
+                    # The cell's pairs and the arm's own in one query: the closest of each kind apart.
+                    for p in ks:
+                        dp = res[p].min_distance
+                        if dp < best[own_of[p]].distance_m:
+                            frac = Fl[k] + u * (Fl[k + 1] - Fl[k]) if N > 1 else Fl[0]
+                            best[own_of[p]] = self._clearance(move, dp, frac, p)
+                elif d < best[own].distance_m:
+                    frac = Fl[k] + u * (Fl[k + 1] - Fl[k]) if N > 1 else Fl[0]
+                    best[own] = self._clearance(move, d, frac, i)
                 # Measured again where the group's parts may have used up the gap above the clearance.
                 row = rows[g]
                 b_now = row[k] + u * (row[k + 1] - row[k]) if N > 1 else row[0]
@@ -368,15 +400,29 @@ class CellCollision:
                     due[g] = j + (target - row[j]) / (row[j + 1] - row[j])
         # The closest approach reported is the closest measured. A group last measured far away may have come
         # nearer than that by the end (a plunge towards the object): those are measured at the end too.
-        for g, gd, res in groups:
-            if seen[g] is not None and seen[g][0] - (rows[g][-1] - seen[g][1]) < best.distance_m:
-                i = pin.computeDistances(model, data, gm, gd, Q[-1])
-                d = res[i].min_distance
-                if d < best.distance_m:
-                    best = self._clearance(move, d, F[-1], i)
-        best.n_checked = n
-        best.ok = bool(best.distance_m >= self.min_clearance_m)
-        return best
+        for g, gd, res, ks, own in groups:
+            reach = seen[g][0] - (rows[g][-1] - seen[g][1]) if seen[g] is not None else math.inf
+            if reach < (max(best[0].distance_m, best[1].distance_m) if own < 0 else best[own].distance_m):
+                n_eval += 1
+                compute(model, data, gm, gd, Q[-1])
+                for p in ks:
+                    dp = res[p].min_distance
+                    if dp < best[own_of[p]].distance_m:
+                        best[own_of[p]] = self._clearance(move, dp, Fl[-1], p)
+        self.n_evaluations += n_eval
+        return self._summary(best, n)
+
+    def _summary(self, best: list[Clearance], n_checked: int) -> Clearance:
+        """The move's closest approach (the nearer of the cell's and the arm's own), with both attached."""
+        kept = []
+        for b in best:
+            b.n_checked = n_checked
+            b.ok = bool(b.distance_m >= self.min_clearance_m)
+            kept.append(b if b.link else None)
+        to_cell, to_self = kept
+        near = min(best, key=lambda b: b.distance_m)
+        return Clearance(near.move, near.distance_m, near.fraction, near.link, near.other, near.other_group,
+                         n_checked, near.credit_m, all(b.ok for b in best), to_cell, to_self)
 
     def _clearance(self, move: str, d: float, frac: float, pair: int) -> Clearance:
         a, b = self.pairs[pair]
@@ -395,6 +441,5 @@ def check_moves(cc: CellCollision, moves: list[tuple]) -> tuple[list[str], list[
         c = cc.check_path(knots, fractions, label, tip_may_enter_object=cutting,
                           flange_poses=linear[0] if linear else None)
         clearances.append(c)
-        if not c.ok:
-            problems.append(c.message())
+        problems.extend(x.message() for x in (c.to_cell, c.to_self) if x is not None and not x.ok)
     return problems, clearances
