@@ -161,15 +161,22 @@ class GuideRun:
 
     def moves_json(self) -> list[dict]:
         """The moves sent (or, in a dry run, that would be), each with its kind, targets and the minimum
-        clearance the collision check found along it (``clearance_m``; the checked moves and the moves
-        sent are the same list in the same order)."""
+        clearance the collision check found along it (``clearance_m``, ``closest``), to the cell alone
+        (``cell_clearance_m``, ``cell_closest``: table, camera, object, obstacles) and between the arm's own
+        parts alone (``self_clearance_m``, ``self_closest``); the checked moves and the moves sent are the
+        same list in the same order."""
         if not self.moves or self.kin is None:
             return []
         docs = [move_json(m, self.kin) for m in self.moves]
-        checked = [{"clearance_m": round(float(c.clearance_m), 5), "closest": c.describe(), "checked_move": c.move}
-                   for c in self.clearances]
+        def kind(c: Clearance | None, key: str) -> dict:
+            return ({f"{key}_clearance_m": round(float(c.clearance_m), 5), f"{key}_closest": c.describe()}
+                    if c is not None else {f"{key}_clearance_m": None, f"{key}_closest": ""})
+
+        checked = [{"clearance_m": round(float(c.clearance_m), 5), "closest": c.describe(), "checked_move": c.move,
+                    **kind(c.to_cell, "cell"), **kind(c.to_self, "self")} for c in self.clearances]
         if len(checked) != len(docs):
-            checked = [{"clearance_m": None, "closest": "", "checked_move": ""}] * len(docs)
+            checked = [{"clearance_m": None, "closest": "", "checked_move": "", **kind(None, "cell"),
+                        **kind(None, "self")}] * len(docs)
         return [{**d, **c, "sent": bool(self.executed)} for d, c in zip(docs, checked, strict=True)]
 
     def to_dict(self) -> dict:

@@ -69,9 +69,25 @@ class SafetyReport:
 
 
 def clearance_json(c: Clearance) -> dict:
-    """One move's closest approach for the JSON ``checks``: move, clearance_m, fraction, link, other."""
-    return {"move": c.move, "clearance_m": round(float(c.clearance_m), 5), "fraction": round(float(c.fraction), 3),
-            "link": c.link, "other": c.other}
+    """One move's closest approach for the JSON ``checks``: move, clearance_m, fraction, link, other; and the
+    same (without the move) for the closest approach to the cell (``to_cell``: table, camera, object,
+    obstacles) and between the arm's own parts (``to_self``), None where no such pair was checked."""
+    def one(x: Clearance) -> dict:
+        return {"clearance_m": round(float(x.clearance_m), 5), "fraction": round(float(x.fraction), 3),
+                "link": x.link, "other": x.other}
+
+    return {"move": c.move, **one(c), "to_cell": one(c.to_cell) if c.to_cell else None,
+            "to_self": one(c.to_self) if c.to_self else None}
+
+
+def clearance_words(c: Clearance) -> str:
+    """``43 mm to the cell, 33 mm between the arm's own parts`` (what was checked of the two)."""
+    words = []
+    if c.to_cell is not None:
+        words.append(f"{c.to_cell.clearance_m * 1000:.0f} mm to the cell")
+    if c.to_self is not None:
+        words.append(f"{c.to_self.clearance_m * 1000:.0f} mm between the arm's own parts")
+    return ", ".join(words) or "nothing to check"
 
 
 def _check(name: str, problems: list[str], ok_detail: str) -> Check:
@@ -362,5 +378,5 @@ def _check_cell_moves(cc: CellCollision, traj: Trajectory, kin: URKinematics, q_
     problems, clearances = check_moves(cc, moves)
     if skipped:
         problems.append(f"{', '.join(skipped)}: not checked, part of the move has no IK solution")
-    ok_detail = "minimum clearance " + ", ".join(f"{c.move} {c.clearance_m * 1000:.0f} mm" for c in clearances)
+    ok_detail = "minimum clearance " + "; ".join(f"{c.move} {clearance_words(c)}" for c in clearances)
     return _check("collision", problems, ok_detail), clearances

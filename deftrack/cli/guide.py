@@ -105,7 +105,8 @@ def plan_table(doc: dict) -> list[str]:
             lines.append(f"  {i:>3} {item['name']:<9}{x:9.1f}{y:9.1f}{z:9.1f}  {tool_direction_words(T)}")
     if doc.get("moves"):
         sent = "sent to the robot" if doc.get("executed") else "what --execute sends"
-        lines.append(f"moves ({sent}), each checked along its whole length; its minimum clearance:")
+        lines.append(f"moves ({sent}), each checked along its whole length; its minimum clearance to the cell "
+                     "and between the arm's own parts:")
         for i, m in enumerate(doc["moves"]):
             lines.append(f"  {i:>3} {m['name']:<9}{m['kind']:<7}{move_target_words(m):<44}{clearance_words(m)}")
     if doc["checks"]:
@@ -129,11 +130,17 @@ def move_target_words(move: dict) -> str:
 
 
 def clearance_words(move: dict) -> str:
-    """``33 mm (base_link within 33 mm of link "upper_arm_link")``, or that it was not measured."""
-    c = move.get("clearance_m")
-    if c is None:
-        return "clearance not measured"
-    return f"{c * 1000:.0f} mm ({move.get('closest', '')})"
+    """``cell 43 mm (wrist_1_link within 43 mm of obstacle "camera"); own 33 mm (base_link within 33 mm of
+    link "upper_arm_link")``: the closest approach to the cell and between the arm's own parts, or that it
+    was not measured."""
+    words = []
+    for key, name in (("cell", "cell"), ("self", "own")):
+        c = move.get(f"{key}_clearance_m")
+        if c is not None:
+            words.append(f"{name} {c * 1000:.0f} mm ({move.get(f'{key}_closest', '')})")
+    if not words and move.get("clearance_m") is not None:
+        words.append(f"{move['clearance_m'] * 1000:.0f} mm ({move.get('closest', '')})")
+    return "; ".join(words) or "clearance not measured"
 
 
 def outcome_lines(doc: dict) -> list[str]:

@@ -177,6 +177,36 @@ def test_execute_prints_the_plan_once_then_the_outcome(make_recording, make_cali
     assert "preview (the plan on the camera image): " in out
 
 
+def test_each_move_reports_its_clearance_to_the_cell_and_between_the_arms_own_parts(make_recording,
+                                                                                   make_calibration, tmp_path,
+                                                                                   capsys):
+    """The base and the upper arm sit 33 mm apart whatever the arm does; that must not hide how close each
+    move comes to the cell: the dry run's lines and the record's moves and checks carry both apart."""
+    rec, truth = make_recording(SLANTED, n_frames=1)
+    code, out, err = run_cli([rec, "--calibration", make_calibration(truth.T_base_camera), "--runs-dir", tmp_path],
+                             capsys)
+    assert code == 0, err
+    (record,) = [json.loads(p.read_text()) for p in tmp_path.glob("*.json")]
+    cell_parts = {"table", "camera", "camera_mount", "object"}
+    lines = out.splitlines()
+    move_lines = lines[next(k for k, x in enumerate(lines) if x.startswith("moves (")) + 1:]
+    for i, m in enumerate(record["moves"]):
+        assert m["cell_clearance_m"] is not None and m["self_clearance_m"] is not None
+        assert m["clearance_m"] == pytest.approx(min(m["cell_clearance_m"], m["self_clearance_m"]), abs=1e-5)
+        assert any(f'"{p}"' in m["cell_closest"] or "the object" in m["cell_closest"] for p in cell_parts), m
+        assert m["self_closest"].count("_link") + m["self_closest"].count("tool_") == 2, m
+        line = move_lines[i]
+        assert line.startswith(f"  {i:>3} {m['name']}")
+        assert f"cell {m['cell_clearance_m'] * 1000:.0f} mm" in line
+        assert f"own {m['self_clearance_m'] * 1000:.0f} mm" in line
+    collision = next(c for c in record["checks"] if c["name"] == "collision")
+    for c in collision["clearances"]:
+        assert c["to_cell"]["other"] in cell_parts and c["to_self"]["other"] not in cell_parts
+        assert c["clearance_m"] == min(c["to_cell"]["clearance_m"], c["to_self"]["clearance_m"])
+    # The approach's closest approach to the cell is the camera or the table, not the base's 33 mm.
+    assert collision["clearances"][0]["to_cell"]["link"] != "base_link"
+
+
 # ---- the record is the truth ----------------------------------------------------------------------
 
 def test_the_record_holds_the_effective_config_and_named_timings(make_recording, make_calibration, tmp_path,
