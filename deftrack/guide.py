@@ -42,6 +42,7 @@ from robot.arm_lock import controller_address
 from robot.base import PathSegment
 from robot.bench import default_cut
 from robot.cell_geometry import object_box_from_points
+from robot import ik_kernels
 from robot.collision import Clearance
 from robot.factory import make_robot
 from robot.kinematics import URKinematics
@@ -370,7 +371,9 @@ def prepare_cell(config: Config, calib, T_flange_tcp: np.ndarray) -> None:
     """Build the cell's collision model before the frame (the arm, the tool, the table, the calibrated
     camera, the obstacles; the object's box is set on it per frame) and run the checks once on a
     stand-in cut, so that the checks after the frame only measure: building the model takes tens of
-    milliseconds, and a process's first check pays for its first calls into numpy and Pinocchio."""
+    milliseconds, and a process's first check pays for its first calls into numpy and Pinocchio and for
+    loading the compiled kinematics kernels (:func:`robot.ik_kernels.warm_up`)."""
+    ik_kernels.warm_up()
     kin = kinematics(config.robot.model, T_flange_tcp)
     z = config.safety.table_z_m
     placeholder = (np.array([0.40, -0.05, z]), np.array([0.50, 0.05, z + 0.04]))

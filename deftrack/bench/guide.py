@@ -9,7 +9,8 @@ i.e. the IK of every sample, and the collision check of the arm and the tool aga
 eye-to-hand camera at its calibrated pose, the tracked object's box and the arm itself along every
 move), the moves to send, up to the moment the first motion command is handed to the robot backend.
 Then how far the batched IK of the checks is from the per-pose IK, and the simulated robot's speed
-relative to real time (from :mod:`robot.bench`). Medians over the repeats.
+relative to real time (from :mod:`robot.bench`). Medians over the repeats; first, the one-off time of
+loading the compiled kinematics kernels (:func:`robot.ik_kernels.warm_up`, before any frame).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from deftrack.config import Config
 from deftrack.guide import kinematics, line_in_base, object_box_base
 from deftrack.synthetic.scene import SceneSpec, render
 from deftrack.tracker.tracker import Tracker
+from robot import ik_kernels
 from robot.bench import bench_sim
 from robot.kinematics import URKinematics
 from robot.motion import sample_line
@@ -111,6 +113,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=7)
     args = p.parse_args(argv)
     cv2.setNumThreads(1)
+    t0 = time.perf_counter()
+    ik_kernels.warm_up()
+    print(f"compiled kinematics kernels loaded in {(time.perf_counter() - t0) * 1e3:.0f} ms (once per process, "
+          "before the first frame)")
     print("frame -> first robot command (ms, median of", args.repeats, "runs, one thread for OpenCV)")
     print(f"{'frame':>10} {'track':>8} {'to base':>8} {'traject.':>9} {'IK walk':>8} {'collis.':>8} {'checks':>7} "
           f"{'moves':>6} {'total':>8} {'w/o track':>9}")

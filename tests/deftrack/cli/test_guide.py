@@ -18,6 +18,8 @@ from deftrack.core.errors import DeftrackError
 from deftrack.core.transforms import invert
 from deftrack.guide import run_guide
 from deftrack.synthetic.scene import SceneSpec
+from robot.cell_geometry import D415_BODY_M
+from robot.config import ObstacleConfig
 from robot.sim import SimRobot
 from tests.helpers import demo_cell_emulator, distance_to_polyline
 
@@ -108,6 +110,44 @@ def test_eye_in_hand_calibration_gives_the_same_path(make_recording, make_eye_in
     assert run.ok
     assert np.allclose(run.T_base_camera, truth.T_base_camera, atol=1e-9)
     assert distance_to_polyline(run.path_base_m, truth.centreline_base_m).mean() < 0.0015
+
+
+def test_the_camera_on_the_flange_hitting_an_obstacle_fails_before_anything_moves(make_recording,
+                                                                                  make_eye_in_hand_calibration,
+                                                                                  tmp_path):
+    """Eye in hand: the D415 rides on the flange (at the calibrated T_flange_camera) and is what would hit a
+    fixture placed where the camera body passes on the joint approach; the arm and tool stay clear of it."""
+    rec, truth = make_recording(SLANTED, n_frames=2)
+    calib, T_base_flange = make_eye_in_hand_calibration(truth.T_base_camera)
+    clear = run_guide(str(rec), Config(), calib, runs_dir=tmp_path, robot_factory=HeldSim(),
+                      T_base_flange_capture=T_base_flange)
+    assert clear.ok
+    # Where the camera body is halfway along the approach (the joint move's midpoint), from the kinematics.
+    q0 = np.array(Config().robot.sim_start_joints)
+    q1 = np.array(clear.to_dict()["moves"][0]["targets"][-1]["joints_rad"])
+    T_flange_camera = invert(T_base_flange) @ truth.T_base_camera
+    T_camera = clear.kin.fk(0.5 * (q0 + q1)) @ T_flange_camera
+    centre = T_camera[:3, 3] - T_camera[:3, 2] * 0.5 * D415_BODY_M[2]  # the body's centre, behind the lens
+
+    def with_fixture(at):
+        cfg = Config()
+        cfg.safety.obstacles = (ObstacleConfig(name="fixture", center_m=tuple(float(v) for v in at),
+                                               size_m=(0.03, 0.03, 0.03)),)
+        return cfg
+
+    held = HeldSim()
+    run = run_guide(str(rec), with_fixture(centre), calib, execute=True, runs_dir=tmp_path, robot_factory=held,
+                    T_base_flange_capture=T_base_flange)
+    assert not run.ok and not run.executed and run.outcome == "checks_failed"
+    assert held.robot is None or len(held.robot.trajectory.t_s) <= 1, "nothing moved"
+    failed = {c.name: c.detail for c in run.checks if not c.ok}
+    assert set(failed) == {"collision"}, failed
+    assert failed["collision"].startswith("move 0 (current -> approach), ")
+    assert 'camera overlaps obstacle "fixture"' in failed["collision"]
+    # The same fixture 0.4 m further along base y, away from the arm's path: the plan passes.
+    moved = run_guide(str(rec), with_fixture(centre + np.array([0.0, 0.4, 0.0])), calib, runs_dir=tmp_path,
+                      robot_factory=HeldSim(), T_base_flange_capture=T_base_flange)
+    assert moved.ok, [c.detail for c in moved.checks if not c.ok]
 
 
 def test_protective_stop_mid_path_on_sim_is_reported(make_recording, make_calibration, tmp_path):
