@@ -237,17 +237,22 @@ class URKinematics:
 
     def ik_path(self, T_path: np.ndarray | list[np.ndarray], q_start: np.ndarray) -> list[np.ndarray | None]:
         """The joints along a path of TCP poses (N, 4, 4), each the solution nearest the previous one (the
-        first nearest ``q_start`` (6,) rad): what calling :meth:`ik` sample by sample gives, with the
-        closed form, the FK check and the choice compiled (:func:`robot.ik_kernels.ik_walk`). A sample
-        without a solution is None, and the next one is chosen nearest the last solved. Samples the kernel
-        cannot settle alone (a wrist singularity, a candidate needing the Jacobian polish) go through
-        :meth:`ik`."""
+        first nearest ``q_start`` (6,) rad): what calling :meth:`ik` sample by sample gives (see
+        :meth:`ik_path_arrays`). A sample without a solution is None, and the next one is chosen nearest
+        the last solved."""
+        Q, solved = self.ik_path_arrays(T_path, q_start)
+        return [Q[k] if ok else None for k, ok in enumerate(solved.tolist())]
+
+    def ik_path_arrays(self, T_path: np.ndarray | list[np.ndarray], q_start: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`ik_path` as arrays: (N, 6) joints (rad; NaN where there is no solution) and (N,) whether
+        each sample has one. The closed form, its FK check and the choice are compiled
+        (:func:`robot.ik_kernels.ik_walk`); samples the kernel cannot settle alone (a wrist singularity, a
+        candidate needing the Jacobian polish) go through :meth:`ik`."""
         Ts = np.ascontiguousarray(np.asarray(T_path, dtype=float).reshape(-1, 4, 4))
         n = len(Ts)
-        if n == 0:
-            return []
         q_prev = np.array(q_start, dtype=float).reshape(6)  # a copy: the walk moves it along
-        out = np.zeros((n, 6))
+        out = np.full((n, 6), np.nan)
         status = np.full(n, ik_kernels.NOT_REACHED, dtype=np.int8)
         i = 0
         while i < n:
@@ -262,4 +267,4 @@ class URKinematics:
                     out[i] = q
                     q_prev[:] = q
                 i += 1
-        return [out[k] if status[k] == ik_kernels.SOLVED else None for k in range(n)]
+        return out, status == ik_kernels.SOLVED

@@ -42,21 +42,19 @@ def walk_path(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, targets
     if not len(targets):
         return []
     counts, dists, poses = sample_lines(T_from, targets, step_m, step_rad)
-    q_prev = np.asarray(q_from, dtype=float).reshape(6)
-    solved = iter(kin.ik_path(poses, q_prev))
+    q_from = np.asarray(q_from, dtype=float).reshape(6)
+    Q, solved = kin.ik_path_arrays(poses, q_from)
+    # The joints before each sample: those of the last solved sample before it, else the move's start.
+    n = len(Q)
+    last = np.maximum.accumulate(np.where(solved, np.arange(n), -1))
+    before = np.concatenate([[-1], last[:-1]])
+    dq = np.abs(Q - np.vstack([Q, q_from[None, :]])[before])
+    steps, joints, d_m = dq.max(axis=1).tolist(), dq.argmax(axis=1).tolist(), dists.tolist()
     out: list[list[ReachSample]] = []
     at = 0
     for count in counts:
-        samples = []
-        for d_m, T in zip(dists[at:at + count].tolist(), poses[at:at + count], strict=True):
-            q = next(solved)
-            if q is None:
-                samples.append(ReachSample(d_m, T, None))
-                continue
-            dq = np.abs(q - q_prev)
-            samples.append(ReachSample(d_m, T, q, float(dq.max()), int(dq.argmax())))
-            q_prev = q
-        out.append(samples)
+        out.append([ReachSample(d_m[k], poses[k], Q[k], steps[k], joints[k]) if solved[k]
+                    else ReachSample(d_m[k], poses[k], None) for k in range(at, at + count)])
         at += count
     return out
 
