@@ -38,11 +38,11 @@ from deftrack.output.run_files import jpeg_round_trip, preview_to_record, write_
 from deftrack.sources.factory import is_live_spec, open_source
 from deftrack.track import iter_tracked, no_frames_error
 from deftrack.tracker.result import TrackResult
+from robot import ik_kernels
 from robot.arm_lock import controller_address
 from robot.base import PathSegment
 from robot.bench import default_cut
 from robot.cell_geometry import object_box_from_points
-from robot import ik_kernels
 from robot.collision import Clearance
 from robot.factory import make_robot
 from robot.kinematics import URKinematics

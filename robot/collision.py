@@ -30,10 +30,13 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from robot import ik_kernels
 from robot.cell_geometry import Part
 
 #: Chain indices of the wrists; the wrists are designed not to reach one another.
 _WRIST_INDICES = (4, 5, 6)
+#: A joint path is bounded piece by piece, each turning no joint more than this (rad).
+_PIECE_RAD = 0.05
 #: The groups of parts that move with the joints (the base, among the arm's links, stands still).
 _MOVING = ("arm", "tool", "tool_tip")
 
@@ -227,6 +230,7 @@ class CellCollision:
             keys.setdefault((b, self.parts[a].joint), []).append(k)
         d6 = float(np.linalg.norm(self.pin_model.jointPlacements[6].translation)) if self.pin_model.njoints > 6 else 0.0
         self._groups: list[_Group] = []
+        mask, moving = [], []
         for (b, ja), ks in keys.items():
             part = self.parts[b]
             # A turn of joint 1 carries the part round an axis every part it is checked against here is
@@ -248,7 +252,19 @@ class CellCollision:
             own = self._own[ks]
             kind = 1 if own.all() else (0 if not own.any() else -1)
             self._groups.append(_Group(ks, lever, gd_all, gd_cut, flange_arm, kind))
-        self._group_lever = np.array([g.lever for g in self._groups]).reshape(-1, 6)
+            mask.append([first <= k <= part.joint for k in range(1, 7)])
+            moving.append(b)
+        self._group_lever = np.ascontiguousarray([g.lever for g in self._groups], dtype=float).reshape(-1, 6)
+        # For the bounds along a joint path (:meth:`_path_bounds`): each group's moving part (its joint, its
+        # centre in that joint's frame, the radius about that centre holding all of it) and its joints.
+        self._g_mask = np.array(mask, dtype=bool).reshape(-1, 6)
+        self._g_joint = np.array([self.parts[b].joint for b in moving], dtype=np.int64)
+        self._g_centre = np.ascontiguousarray([self.parts[b].T_joint_part[:3, 3] for b in moving],
+                                              dtype=float).reshape(-1, 3)
+        self._g_radius = np.array([self.parts[b].extent_m - float(np.linalg.norm(self.parts[b].T_joint_part[:3, 3]))
+                                   for b in moving])
+        self._placements = np.ascontiguousarray(
+            [self.pin_model.jointPlacements[k].homogeneous for k in range(1, self.pin_model.njoints)], dtype=float)
 
     def _group_data(self, ks: list[int]):
         """(``GeometryData`` with only the pairs ``ks`` active, a live view of each pair's result), None when
@@ -309,6 +325,15 @@ class CellCollision:
         pin.computeDistances(self.pin_model, self.pin_data, self.geom_model, self.geom_data, np.asarray(q, dtype=float))
         return np.array([self._results[k].min_distance for k in range(len(self.pairs))])
 
+    def _path_bounds(self, Q: np.ndarray) -> np.ndarray:
+        """(N - 1, G) per piece of the straight joint path through ``Q`` (N, 6) rad and per group, a bound
+        (m) on how far its moving part moves against the other side (:func:`robot.ik_kernels.path_bounds`:
+        the lever arms taken from where the arm is at each piece's start)."""
+        if self._placements.shape[0] != 6:
+            return np.abs(np.diff(Q, axis=0)) @ self._group_lever.T
+        return ik_kernels.path_bounds(np.ascontiguousarray(Q, dtype=float), self._placements, self._g_joint,
+                                      self._g_centre, self._g_radius, self._g_mask, self._group_lever)
+
     def check_path(self, q_knots: np.ndarray, fractions: np.ndarray, move: str,
                    tip_may_enter_object: bool = False, flange_poses: np.ndarray | None = None) -> Clearance:
         """The closest approach along the joint path through ``q_knots`` (N, 6) rad, straight between knots,
@@ -331,12 +356,20 @@ class CellCollision:
         best = [Clearance(move, np.inf, 0.0, "", "", "cell", 0), Clearance(move, np.inf, 0.0, "", "", "arm", 0)]
         if not groups:
             return self._summary(best, 0)
+        if flange_poses is None and len(Q) > 1:
+            # A joint path in pieces of at most _PIECE_RAD, so that the bounds follow the arm's reach as it goes.
+            pieces = np.maximum(1, np.ceil(np.abs(np.diff(Q, axis=0)).max(axis=1) / _PIECE_RAD)).astype(int)
+            if pieces.max() > 1:
+                seg = np.repeat(np.arange(len(pieces)), pieces)
+                u = (np.arange(len(seg)) - np.repeat(np.cumsum(pieces) - pieces, pieces) + 1) / pieces[seg]
+                Q = np.vstack([Q[:1], Q[seg] + u[:, None] * (Q[seg + 1] - Q[seg])])
+                F = np.concatenate([F[:1], F[seg] + u * (F[seg + 1] - F[seg])])
         N = len(Q)
         V = np.diff(Q, axis=0)
         # Per group, how far its moving part may have moved against the other since the first knot (m).
         B = np.zeros((N, len(self._groups)))
         if N > 1:
-            B[1:] = np.cumsum(np.abs(V) @ self._group_lever.T, axis=0)
+            piece = self._path_bounds(Q)
             if flange_poses is not None:
                 Tf = np.asarray(flange_poses, dtype=float).reshape(N, 4, 4)
                 travel = np.linalg.norm(np.diff(Tf[:, :3, 3], axis=0), axis=1)
@@ -344,7 +377,9 @@ class CellCollision:
                 turn = np.arccos(np.clip(0.5 * (np.trace(Rrel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
                 for g, grp in enumerate(self._groups):
                     if grp.flange_arm is not None:
-                        B[1:, g] = np.cumsum(travel + turn * grp.flange_arm)
+                        # Both bound the piece: the smaller holds.
+                        piece[:, g] = np.minimum(piece[:, g], travel + turn * grp.flange_arm)
+            B[1:] = np.cumsum(piece, axis=0)
         # Plain Python from here: the loop runs a few hundred times per trajectory, on scalars.
         rows = B.T.tolist()
         Fl = F.tolist()

@@ -1,6 +1,7 @@
 """Compiled kernels of the UR kinematics over many samples: the batched FK and the closed-form IK followed
 along a path, for the checks before a cut and the simulator's motions (:class:`robot.kinematics.URKinematics`
-calls them; nothing else should).
+calls them), and the joint frames along a joint path for the collision check's motion bounds
+(:mod:`robot.collision`).
 
 Why compiled: a path is tens to hundreds of poses, each a handful of 4x4 products and trigonometric calls;
 as numpy over small arrays most of the time was per-call overhead. Each kernel is plain loops over scalars
@@ -263,6 +264,65 @@ def ik_walk(T_path: np.ndarray, start: int, q_prev: np.ndarray, d: np.ndarray, a
     return n
 
 
+@numba.njit(cache=True, nogil=True)
+def _joint_frames(q: np.ndarray, placements: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (J, 4, 4) := the frames of a chain's revolute-z joints in the base frame at joints ``q`` (J,)
+    rad: joint k's frame is joint k-1's times its placement ``placements[k]`` (J, 4, 4) (Pinocchio's
+    ``jointPlacements[k + 1]``) times the turn Rz(q_k); its z axis through its origin is the joint's axis."""
+    T = np.eye(4)
+    for k in range(q.shape[0]):
+        A = out[k]
+        _mul(T, placements[k], A)
+        c, s = math.cos(q[k]), math.sin(q[k])
+        for i in range(3):
+            x, y = A[i, 0], A[i, 1]
+            A[i, 0] = c * x + s * y
+            A[i, 1] = c * y - s * x
+        T = A
+
+
+@numba.njit(cache=True, nogil=True)
+def path_bounds(Q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, part_centre: np.ndarray,
+                part_radius: np.ndarray, joints: np.ndarray, lever: np.ndarray) -> np.ndarray:
+    """(N - 1, G) per piece of the straight joint path through ``Q`` (N, 6) rad and per part, a bound (m)
+    on how far the part moves against a frame: each joint k in ``joints[g]`` (G, 6) bool turns it by
+    |dq_k| about joint k's axis, at most as far from the axis as it is at the piece's start (the distance
+    of its centre ``part_centre[g]`` (G, 3), in the frame of its joint ``part_joint[g]`` (1..6), plus
+    ``part_radius[g]`` (m)) plus what the joints after k move it on the way (|dq_j| times ``lever[g, j]``
+    (G, 6) m/rad, the chain's bound on its distance from joint j's axis); never more than the lever arms'
+    bound alone. ``placements`` (6, 4, 4): see :func:`_joint_frames`."""
+    n = Q.shape[0]
+    G = part_joint.shape[0]
+    out = np.zeros((max(n - 1, 0), G))
+    F = np.zeros((6, 4, 4))
+    D = np.zeros(6)
+    for r in range(n - 1):
+        _joint_frames(Q[r], placements, F)
+        for k in range(6):
+            D[k] = abs(Q[r + 1, k] - Q[r, k])
+        for g in range(G):
+            Fb = F[part_joint[g] - 1]
+            c = part_centre[g]
+            p0 = Fb[0, 0] * c[0] + Fb[0, 1] * c[1] + Fb[0, 2] * c[2] + Fb[0, 3]
+            p1 = Fb[1, 0] * c[0] + Fb[1, 1] * c[1] + Fb[1, 2] * c[2] + Fb[1, 3]
+            p2 = Fb[2, 0] * c[0] + Fb[2, 1] * c[1] + Fb[2, 2] * c[2] + Fb[2, 3]
+            old = 0.0
+            new = 0.0
+            after = 0.0
+            for k in range(5, -1, -1):
+                old += D[k] * lever[g, k]
+                if not joints[g, k]:
+                    continue
+                v0, v1, v2 = p0 - F[k, 0, 3], p1 - F[k, 1, 3], p2 - F[k, 2, 3]
+                z0, z1, z2 = F[k, 0, 2], F[k, 1, 2], F[k, 2, 2]
+                x0, x1, x2 = v1 * z2 - v2 * z1, v2 * z0 - v0 * z2, v0 * z1 - v1 * z0
+                radius = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) + part_radius[g]
+                new += D[k] * (radius + after)
+                after += D[k] * lever[g, k]
+            out[r, g] = min(new, old)
+    return out
+
+
 def warm_up() -> None:
     """Load (or compile, the first time on a machine) every kernel, so that the first plan after a frame
     does not pay for it."""
@@ -276,3 +336,5 @@ def warm_up() -> None:
             np.zeros((1, 6)), np.zeros(1, dtype=np.int8))
     solutions(T[0], 0.0, d, a, alpha, eye, eye, np.zeros((8, 6)), np.zeros(8, dtype=np.bool_),
               np.zeros(8, dtype=np.bool_), np.zeros((10, 4, 4)), np.zeros((8, 4, 4)))
+    path_bounds(np.vstack((q, q)), np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)),
+                np.zeros(1), np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)))

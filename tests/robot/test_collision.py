@@ -2,6 +2,7 @@
 with the link and the obstacle named, and passing once the obstacle is moved away."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from deftrack.core.transforms import look_at, make_transform
@@ -187,3 +188,38 @@ def test_duplicate_obstacle_names_are_refused():
         SafetyConfig(obstacles=(a, a))
     with pytest.raises(ValueError, match="name"):
         ObstacleConfig(name="")
+
+
+def test_motion_bounds_along_a_joint_path_hold_and_follow_the_arms_reach(kin):
+    """Per piece of a joint path, the bound on how far each group's moving part moves (from the lever arms
+    taken where the arm is) is never exceeded by the part's centre, measured by Pinocchio at 201 points
+    along the piece against the other side's frame (the base for the cell), and is tighter than the chain's
+    lever arms alone."""
+    cc = _collision(kin, SafetyConfig(), T_base_camera=look_at(np.array([0.28, 0.0, 0.8]),
+                                                               np.array([0.45, 0.0, 0.0]), DOWN))
+    rng = np.random.default_rng(5)
+    data = kin.pin_model.createData()
+    tighter = []
+    for _ in range(6):
+        q0 = Q_START + rng.uniform(-1.0, 1.0, 6)
+        q1 = q0 + rng.uniform(-0.3, 0.3, 6)
+        bound = cc._path_bounds(np.array([q0, q1]))[0]
+        lever = np.abs(q1 - q0) @ cc._group_lever.T
+        assert np.all(bound <= lever + 1e-12)
+        tighter.append(bound.sum() / lever.sum())
+        moved = np.zeros(len(bound))
+        start = None
+        for u in np.linspace(0.0, 1.0, 201):
+            pin.forwardKinematics(kin.pin_model, data, q0 + u * (q1 - q0))
+            here = []
+            for g, grp in enumerate(cc._groups):
+                # The other side's frame: the joint its parts ride on (0: the base).
+                a, b = cc.pairs[grp.pairs[0]]
+                other = min(cc.parts[a].joint, cc.parts[b].joint)
+                M = data.oMi[other].inverse() * data.oMi[int(cc._g_joint[g])]
+                here.append(M.rotation @ cc._g_centre[g] + M.translation)
+            here = np.array(here)
+            start = here if start is None else start
+            moved = np.maximum(moved, np.linalg.norm(here - start, axis=1))
+        assert np.all(moved <= bound + 1e-9), (moved - bound).max()
+    assert np.mean(tighter) < 0.9, np.mean(tighter)
