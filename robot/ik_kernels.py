@@ -31,10 +31,10 @@ SOLVED, NO_SOLUTION, DOUBTFUL, NOT_REACHED = 0, 1, 2, 3
 
 
 @numba.njit(cache=True, nogil=True)
-def _dh(d: float, a: float, alpha: float, q: float, T: np.ndarray) -> np.ndarray:
-    """``T`` (4, 4) := ``Rz(q) Tz(d) Tx(a) Rx(alpha)`` (as :func:`robot.models.dh_transform`); returns ``T``."""
+def _dh(d: float, a: float, ca: float, sa: float, q: float, T: np.ndarray) -> np.ndarray:
+    """``T`` (4, 4) := ``Rz(q) Tz(d) Tx(a) Rx(alpha)`` (as :func:`robot.models.dh_transform`), ``ca``, ``sa``
+    the cosine and sine of alpha; returns ``T``."""
     cq, sq = math.cos(q), math.sin(q)
-    ca, sa = math.cos(alpha), math.sin(alpha)
     T[0, 0], T[0, 1], T[0, 2], T[0, 3] = cq, -sq * ca, sq * sa, a * cq
     T[1, 0], T[1, 1], T[1, 2], T[1, 3] = sq, cq * ca, -cq * sa, a * sq
     T[2, 0], T[2, 1], T[2, 2], T[2, 3] = 0.0, sa, ca, d
@@ -76,17 +76,15 @@ def _wrap(x: float) -> float:
 def fk_batch(Q: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, T_flange_tcp: np.ndarray) -> np.ndarray:
     """(N, 4, 4) ``T_base_tcp`` at joints ``Q`` (N, 6) rad: the DH product, then the TCP offset (4, 4)."""
     out = np.zeros((Q.shape[0], 4, 4))
-    _fk_rows(Q, d, a, alpha, T_flange_tcp, out)
+    _fk_rows(Q, d, a, np.cos(alpha), np.sin(alpha), T_flange_tcp, out)
     return out
 
 
 @numba.njit(cache=True, nogil=True)
-def _fk_rows(Q: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, T_flange_tcp: np.ndarray,
-             out: np.ndarray) -> None:
-    """:func:`fk_batch` into ``out`` (N, 4, 4), zero below the last row's 1 already or not."""
+def _fk_rows(Q: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, sa: np.ndarray,
+             T_flange_tcp: np.ndarray, out: np.ndarray) -> None:
+    """:func:`fk_batch` into ``out`` (N, 4, 4); ``ca``, ``sa`` (6,) the cosines and sines of alpha."""
     n = Q.shape[0]
-    ca = np.cos(alpha)
-    sa = np.sin(alpha)
     R = T_flange_tcp
     for k in range(n):
         x0, x1, x2 = 1.0, 0.0, 0.0
@@ -117,12 +115,13 @@ def _fk_rows(Q: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, T_f
 
 
 @numba.njit(cache=True, nogil=True)
-def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, q6_default: float,
+def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, sa: np.ndarray, q6_default: float,
                 Q: np.ndarray, valid: np.ndarray, W: np.ndarray) -> bool:
     """The up to 8 closed-form solutions for one flange pose ``T06`` (4, 4), written into ``Q`` (8, 6) rad
     (angles in (-pi, pi], branches in the order shoulder +-, wrist +-, elbow +-) with ``valid`` (8,) saying
     which exist; returns whether a candidate sits at a wrist singularity (q6 then ``q6_default``).
-    ``W`` (10, 4, 4) is scratch (no allocation per pose)."""
+    ``ca``, ``sa`` (6,) are the cosines and sines of alpha, ``W`` (10, 4, 4) scratch (no allocation per
+    pose)."""
     d4, d6 = d[3], d[5]
     a2, a3 = a[1], a[2]
     for c in range(8):
@@ -142,7 +141,7 @@ def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray
         c5 = (p0 * sn1 - p1 * c1 - d4) / d6
         ok1 = abs(c5) <= 1.0 + 1e-9
         c5 = min(1.0, max(-1.0, c5))
-        T01i = _inv(_dh(d[0], a[0], alpha[0], q1, W[0]), W[1])
+        T01i = _inv(_dh(d[0], a[0], ca[0], sa[0], q1, W[0]), W[1])
         for s5 in (1.0, -1.0):
             q5 = s5 * math.acos(c5)
             sin5 = math.sin(q5)
@@ -152,7 +151,8 @@ def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray
             else:
                 # Rows of T60 = T06^-1: its rotation is T06's transposed.
                 q6 = math.atan2((-T06[0, 1] * sn1 + T06[1, 1] * c1) / sin5, (T06[0, 0] * sn1 - T06[1, 0] * c1) / sin5)
-            T56i = _inv(_mul(_dh(d[4], a[4], alpha[4], q5, W[2]), _dh(d[5], a[5], alpha[5], q6, W[3]), W[4]), W[5])
+            T46 = _mul(_dh(d[4], a[4], ca[4], sa[4], q5, W[2]), _dh(d[5], a[5], ca[5], sa[5], q6, W[3]), W[4])
+            T56i = _inv(T46, W[5])
             T14 = _mul(_mul(T01i, T06, W[6]), T56i, W[7])
             p14x, p14y = T14[0, 3], T14[1, 3]
             r14 = math.hypot(p14x, p14y)
@@ -162,7 +162,7 @@ def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray
             for s3 in (1.0, -1.0):
                 q3 = s3 * math.acos(c3)
                 q2 = math.atan2(p14y, p14x) - math.atan2(a3 * math.sin(q3), a2 + a3 * math.cos(q3))
-                T13 = _mul(_dh(d[1], a[1], alpha[1], q2, W[2]), _dh(d[2], a[2], alpha[2], q3, W[3]), W[4])
+                T13 = _mul(_dh(d[1], a[1], ca[1], sa[1], q2, W[2]), _dh(d[2], a[2], ca[2], sa[2], q3, W[3]), W[4])
                 T34 = _mul(_inv(T13, W[5]), T14, W[8])
                 q4 = math.atan2(T34[1, 0], T34[0, 0])
                 Q[col, 0], Q[col, 1], Q[col, 2] = _wrap(q1), _wrap(q2), _wrap(q3)
@@ -176,12 +176,21 @@ def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray
 def solutions(T_base_tcp: np.ndarray, q6_default: float, d: np.ndarray, a: np.ndarray, alpha: np.ndarray,
               T_flange_tcp: np.ndarray, T_tcp_flange: np.ndarray, Q: np.ndarray, valid: np.ndarray,
               exact: np.ndarray, W: np.ndarray, F: np.ndarray) -> bool:
+    """:func:`_solutions` with the DH twists ``alpha`` (6,) rad."""
+    return _solutions(T_base_tcp, q6_default, d, a, np.cos(alpha), np.sin(alpha), T_flange_tcp, T_tcp_flange, Q,
+                      valid, exact, W, F)
+
+
+@numba.njit(cache=True, nogil=True)
+def _solutions(T_base_tcp: np.ndarray, q6_default: float, d: np.ndarray, a: np.ndarray, ca: np.ndarray,
+               sa: np.ndarray, T_flange_tcp: np.ndarray, T_tcp_flange: np.ndarray, Q: np.ndarray, valid: np.ndarray,
+               exact: np.ndarray, W: np.ndarray, F: np.ndarray) -> bool:
     """The closed-form candidates for the TCP pose ``T_base_tcp`` (4, 4) (see :func:`closed_form`: ``Q``
     (8, 6) rad, ``valid`` (8,)) and ``exact`` (8,): which of them reproduce the pose by FK to 1e-10 m and
     1e-10 rad. Returns whether a candidate sits at a wrist singularity. ``W`` (10, 4, 4) and ``F``
     (8, 4, 4) are scratch."""
-    singular = closed_form(_mul(T_base_tcp, T_tcp_flange, W[9]), d, a, alpha, q6_default, Q, valid, W)
-    _fk_rows(Q, d, a, alpha, T_flange_tcp, F)
+    singular = closed_form(_mul(T_base_tcp, T_tcp_flange, W[9]), d, a, ca, sa, q6_default, Q, valid, W)
+    _fk_rows(Q, d, a, ca, sa, T_flange_tcp, F)
     T = T_base_tcp
     for c in range(8):
         exact[c] = False
@@ -225,8 +234,9 @@ def ik_walk(T_path: np.ndarray, start: int, q_prev: np.ndarray, d: np.ndarray, a
     v = np.zeros(6)
     W = np.zeros((10, 4, 4))
     F = np.zeros((8, 4, 4))
+    ca, sa = np.cos(alpha), np.sin(alpha)
     for i in range(start, n):
-        if solutions(T_path[i], q_prev[5], d, a, alpha, T_flange_tcp, T_tcp_flange, Q, valid, exact, W, F):
+        if _solutions(T_path[i], q_prev[5], d, a, ca, sa, T_flange_tcp, T_tcp_flange, Q, valid, exact, W, F):
             status[i] = DOUBTFUL
             return i
         best_cost = np.inf
