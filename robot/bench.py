@@ -31,13 +31,16 @@ def default_cut(cfg: TrajectoryConfig | None = None, length_m: float = 0.1) -> T
 
 
 def bench_sim(repeats: int, model: str = "ur5e") -> dict:
+    """The default cut on the ``sim`` robot: median simulated seconds, wall seconds, their ratio (and the
+    same by the process's CPU time, which other processes on the machine do not inflate), steps."""
     traj = default_cut()
-    ratios, walls, sims, steps = [], [], [], []
+    ratios, walls, sims, steps, cpus = [], [], [], [], []
     for _ in range(repeats):
         with SimRobot(RobotConfig(model=model)) as robot:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             result = robot.move_path(traj.segments())
             wall = time.perf_counter() - t0
+            cpus.append(time.process_time() - c0)
             if not result.ok:
                 raise RuntimeError(f"benchmark cut failed: {result.reason}")
             steps.append(len(robot.trajectory.t_s))
@@ -46,7 +49,9 @@ def bench_sim(repeats: int, model: str = "ur5e") -> dict:
         ratios.append(result.duration_s / wall)
     return {"sim_s": statistics.median(sims), "wall_s": statistics.median(walls),
             "realtime_ratio": statistics.median(ratios), "steps": int(statistics.median(steps)),
-            "us_per_step": statistics.median(walls) / statistics.median(steps) * 1e6}
+            "us_per_step": statistics.median(walls) / statistics.median(steps) * 1e6,
+            # The process's own CPU time: what the ratio is on a machine with nothing else running.
+            "cpu_realtime_ratio": statistics.median(sims) / max(statistics.median(cpus), 1e-9)}
 
 
 def _time_us(fn, n: int) -> float:
@@ -94,7 +99,8 @@ def main(argv: list[str] | None = None) -> None:
     safety = bench_safety(args.repeats, args.model)
     print(f"sim cut ({args.model}, {sim['steps']} steps at 500 Hz): {sim['sim_s']:.2f} s simulated in "
           f"{sim['wall_s']:.3f} s wall -> {sim['realtime_ratio']:.1f} x real time "
-          f"({sim['us_per_step']:.0f} us per step), median of {args.repeats}")
+          f"({sim['us_per_step']:.0f} us per step), median of {args.repeats}; "
+          f"{sim['cpu_realtime_ratio']:.1f} x real time by its own CPU time")
     print(f"fk_tcp {kin['fk_us']:.1f} us, ik_all (8 solutions) {kin['ik_all_us']:.0f} us, "
           f"ik_near (step) {kin['ik_near_us']:.0f} us")
     print(f"safety checks, {safety['waypoints']} waypoints: {safety['safety_ms']:.1f} ms")

@@ -221,12 +221,10 @@ class SimRobot(Robot):
     def _ik_along(self, line: PosePolyline, s: np.ndarray, q0: np.ndarray) -> np.ndarray:
         """(K, 6) joints at the lengths ``s`` (K,) of ``line`` from ``q0``, every sample's IK at once."""
         poses = line.poses(s)
-        solved = self.kin.ik_path(poses, q0)
-        missing = [k for k, q in enumerate(solved) if q is None]
-        if missing:
-            p = poses[missing[0]][:3, 3]
+        q, solved = self.kin.ik_path_arrays(poses, q0)
+        if not solved.all():
+            p = poses[int(np.argmin(solved))][:3, 3]
             raise _PlanError(f"pose at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of reach")
-        q = np.array(solved).reshape(-1, 6)
         steps = np.abs(np.diff(np.vstack([q0, q]), axis=0)).max(axis=1) if len(q) else np.zeros(0)
         if len(steps) and steps.max() > _MAX_IK_STEP_RAD:
             k = int(np.argmax(steps > _MAX_IK_STEP_RAD))
@@ -326,27 +324,30 @@ class SimRobot(Robot):
             return None, len(m.line.s_nodes) - 1
         reached = 0
         k = 0
-        T_all = None
+        # The TCP of every sample of the motion at once (the same DH product as fk_tcp); the step loop below
+        # is plain Python on lists, a few microseconds a step.
+        T_all = self.kin.fk_batch(m.q)
+        s_m, s_nodes = m.s_m.tolist(), m.line.s_nodes.tolist()
+        stop_requested = self._stop_request.is_set
         try:
-            for k in range(len(m.t_s)):
+            for k in range(len(s_m)):
                 fault = self._fault_due() if self._faults else None
-                when = f"t={self._t_s - self._t_start:.2f} s" if fault or self._stop_request.is_set() else ""
-                if fault == "protective_stop":
-                    # A protective stop brakes within a few milliseconds: the arm holds where it is.
-                    self._safety_mode = "protective_stop"
-                    return f"protective stop at {when}", reached
-                if fault == "connection_loss":
-                    self._lost = True
-                    return f"connection lost at {when}", reached
-                if self._stop_request.is_set():
-                    if k > 0:
-                        self._decelerate(m, k - 1, self._q.copy())
-                    return f"stopped by stop() at {when}", reached
-                if T_all is None:
-                    # The TCP of every sample of the motion at once (the same DH product as fk_tcp).
-                    T_all = self.kin.fk_batch(m.q)
+                stopping = stop_requested()
+                if fault or stopping:
+                    when = f"t={self._t_s - self._t_start:.2f} s"
+                    if fault == "protective_stop":
+                        # A protective stop brakes within a few milliseconds: the arm holds where it is.
+                        self._safety_mode = "protective_stop"
+                        return f"protective stop at {when}", reached
+                    if fault == "connection_loss":
+                        self._lost = True
+                        return f"connection lost at {when}", reached
+                    if stopping:
+                        if k > 0:
+                            self._decelerate(m, k - 1, self._q.copy())
+                        return f"stopped by stop() at {when}", reached
                 self._advance(m.q[k], T_all[k], owned=True)
-                while reached + 1 < len(m.line.s_nodes) and m.s_m[k] >= m.line.s_nodes[reached + 1] - 1e-12:
+                while reached + 1 < len(s_nodes) and s_m[k] >= s_nodes[reached + 1] - 1e-12:
                     reached += 1
         except KeyboardInterrupt:
             if k > 0:

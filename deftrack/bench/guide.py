@@ -133,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
 
     sim = bench_sim(max(3, args.repeats // 2))
     print(f"sim robot: {sim['sim_s']:.2f} s of motion in {sim['wall_s']:.2f} s wall = "
-          f"{sim['realtime_ratio']:.1f} x real time ({sim['us_per_step']:.0f} us per 500 Hz step)")
+          f"{sim['realtime_ratio']:.1f} x real time ({sim['us_per_step']:.0f} us per 500 Hz step; "
+          f"{sim['cpu_realtime_ratio']:.1f} x by its own CPU time)")
     return 0
 
 
