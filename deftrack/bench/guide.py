@@ -44,11 +44,13 @@ def bench_latency(width: int, height: int, repeats: int) -> dict[str, float]:
     r = render(SceneSpec(width=width, height=height, groove="line", groove_angle_deg=15.0, groove_depth_m=0.01))
     stages: dict[str, list[float]] = {k: [] for k in STAGES}
     stages["w/o track"] = []
+    stages["cpu total"] = []
     T_base_camera = r.truth.T_base_camera
     for _ in range(repeats):
         robot = SimRobot(cfg.robot)
         robot.connect()
         q_now = robot.get_joints()
+        c0 = time.process_time()
         t0 = time.perf_counter()
         result = Tracker(cfg.detection, cfg.tracker).track(r.frame)
         t1 = time.perf_counter()
@@ -65,6 +67,8 @@ def bench_latency(width: int, height: int, repeats: int) -> dict[str, float]:
             raise RuntimeError(f"benchmark trajectory failed its checks:\n{report.to_text()}")
         moves = executable_moves(traj, report, cfg.trajectory, kin)
         t5 = time.perf_counter()
+        # The process's own CPU time over the same span: what other processes on the machine do not inflate.
+        stages["cpu total"].append((time.process_time() - c0) * 1e3)
         stages["track"].append((t1 - t0) * 1e3)
         stages["to_base"].append((t2 - t1) * 1e3)
         stages["trajectory"].append((t3 - t2) * 1e3)
@@ -120,13 +124,17 @@ def main(argv: list[str] | None = None) -> int:
     print("frame -> first robot command (ms, median of", args.repeats, "runs, one thread for OpenCV)")
     print(f"{'frame':>10} {'track':>8} {'to base':>8} {'traject.':>9} {'IK walk':>8} {'collis.':>8} {'checks':>7} "
           f"{'moves':>6} {'total':>8} {'w/o track':>9}")
+    cpu_totals = []
     for w, h in ((640, 480), (1280, 720)):
         s = bench_latency(w, h, args.repeats)
+        cpu_totals.append((f"{w}x{h}", s["cpu total"]))
         print(f"{w}x{h:<6} {s['track']:8.2f} {s['to_base']:8.3f} {s['trajectory']:9.2f} {s['reach_walk']:8.2f} "
               f"{s['collision']:8.2f} {s['checks']:7.2f} {s['plan']:6.2f} {s['total']:8.2f} "
               f"{s['w/o track']:9.2f}")
     print("(checks: every safety check with the reach walk and the collision check in it; moves: the checked "
           "moves to send)")
+    print("by the process's own CPU time, frame -> first robot command: "
+          + ", ".join(f"{size} {ms:.2f} ms" for size, ms in cpu_totals))
     ik = batched_ik_difference(max(3, args.repeats // 2))
     print(f"batched IK over {ik['samples']} samples: {ik['batch_ms']:.1f} ms, per-pose {ik['per_pose_ms']:.1f} ms, "
           f"largest joint difference {ik['max_diff_rad']:.1e} rad")

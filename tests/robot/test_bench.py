@@ -20,6 +20,8 @@ def test_guide_benchmark_prints_latency_and_sim_speed(capsys) -> None:
         row = [line for line in out.splitlines() if line.startswith(size)]
         assert len(row) == 1 and len(re.findall(r"\d+\.\d+", row[0])) == 9, out
     assert re.search(r"largest joint difference [0-9.e+-]+ rad", out), out
+    assert re.search(r"own CPU time, frame -> first robot command: 640x480 \d+\.\d+ ms, 1280x720 \d+\.\d+ ms", out), out
+    assert re.search(r"kernels loaded in \d+ ms", out), out
     assert re.search(r"sim robot: \d+\.\d+ s of motion in \d+\.\d+ s wall = \d+\.\d+ x real time", out), out
 
 
