@@ -265,6 +265,17 @@ class CellCollision:
                                    for b in moving])
         self._placements = np.ascontiguousarray(
             [self.pin_model.jointPlacements[k].homogeneous for k in range(1, self.pin_model.njoints)], dtype=float)
+        self._flange_groups = np.array([g for g, grp in enumerate(self._groups) if grp.flange_arm is not None],
+                                       dtype=int)
+        self._flange_arms = np.array([self._groups[g].flange_arm for g in self._flange_groups], dtype=float)
+        # What check_path queries, made once: per group (index, GeometryData, results, pairs, own), for the
+        # moves that cut (tool tip against the object left out) and for the others.
+        self._own_of = self._own.astype(int).tolist()
+        self._queries: dict[bool, list[tuple]] = {}
+        for cutting in (False, True):
+            self._queries[cutting] = [
+                (g, gd[0], gd[1], [k for k in grp.pairs if not (cutting and self._tip_object[k])], grp.own)
+                for g, grp in enumerate(self._groups) if (gd := grp.cut if cutting else grp.full) is not None]
 
     def _group_data(self, ks: list[int]):
         """(``GeometryData`` with only the pairs ``ks`` active, a live view of each pair's result), None when
@@ -346,13 +357,8 @@ class CellCollision:
         """
         Q = np.asarray(q_knots, dtype=float).reshape(-1, 6)
         F = np.asarray(fractions, dtype=float).reshape(-1)
-        groups = []
-        for g, grp in enumerate(self._groups):
-            gd = grp.cut if tip_may_enter_object else grp.full
-            if gd is not None:
-                ks = [k for k in grp.pairs if not (tip_may_enter_object and self._tip_object[k])]
-                groups.append((g, gd[0], gd[1], ks, grp.own))
-        own_of = self._own.astype(int).tolist()
+        groups = self._queries[bool(tip_may_enter_object)]
+        own_of = self._own_of
         best = [Clearance(move, np.inf, 0.0, "", "", "cell", 0), Clearance(move, np.inf, 0.0, "", "", "arm", 0)]
         if not groups:
             return self._summary(best, 0)
@@ -375,10 +381,9 @@ class CellCollision:
                 travel = np.linalg.norm(np.diff(Tf[:, :3, 3], axis=0), axis=1)
                 Rrel = np.einsum("nji,njk->nik", Tf[:-1, :3, :3], Tf[1:, :3, :3])
                 turn = np.arccos(np.clip(0.5 * (np.trace(Rrel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
-                for g, grp in enumerate(self._groups):
-                    if grp.flange_arm is not None:
-                        # Both bound the piece: the smaller holds.
-                        piece[:, g] = np.minimum(piece[:, g], travel + turn * grp.flange_arm)
+                # Both bound the piece: the smaller holds.
+                fg = self._flange_groups
+                piece[:, fg] = np.minimum(piece[:, fg], travel[:, None] + turn[:, None] * self._flange_arms[None, :])
             B[1:] = np.cumsum(piece, axis=0)
         # Plain Python from here: the loop runs a few hundred times per trajectory, on scalars.
         rows = B.T.tolist()
@@ -392,21 +397,24 @@ class CellCollision:
             data_of[g] = (gd, res, own, ks)
         model, data, gm, c = self.pin_model, self.pin_data, self.geom_model, self.min_clearance_m
         compute = pin.computeDistances
+        inf = math.inf
         end_t = float(N - 1)
         seen: list[tuple[float, float] | None] = [None] * G  # per group: last distance, bound there
         n = n_eval = 0
-        while True:
-            t = min(due)
+        active = [g for g, *_ in groups]  # the groups still to be measured along this move
+        while active:
+            t = min(due[g] for g in active)
             if not t <= end_t:
                 break
             k = min(int(t), N - 2) if N > 1 else 0
             u = t - k
             q = Q[k] + u * V[k] if N > 1 else Q[0]
             n += 1
-            for g in range(G):
+            finished = False
+            for g in active:
                 # Due now, or in the last fifth of its step: measured together, fewer configurations.
                 dg = due[g]
-                if dg == math.inf or dg - t > 0.2 * (dg - last[g]):
+                if dg - t > 0.2 * (dg - last[g]):
                     continue
                 gd, res, own, ks = data_of[g]
                 n_eval += 1
@@ -429,10 +437,13 @@ class CellCollision:
                 last[g] = t
                 seen[g] = (d, b_now)
                 if target >= row[-1]:
-                    due[g] = math.inf
+                    due[g] = inf
+                    finished = True
                 else:
                     j = bisect.bisect_right(row, target) - 1
                     due[g] = j + (target - row[j]) / (row[j + 1] - row[j])
+            if finished:
+                active = [g for g in active if due[g] != inf]
         # The closest approach reported is the closest measured. A group last measured far away may have come
         # nearer than that by the end (a plunge towards the object): those are measured at the end too.
         for g, gd, res, ks, own in groups:
