@@ -333,9 +333,15 @@ def path_bounds(Q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, p
     return out
 
 
+_warm = False
+
+
 def warm_up() -> None:
     """Load (or compile, the first time on a machine) every kernel, so that the first plan after a frame
-    does not pay for it."""
+    does not pay for it; once per process (later calls return at once)."""
+    global _warm
+    if _warm:
+        return
     d = np.array([0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996])
     a = np.array([0.0, -0.425, -0.3922, 0.0, 0.0, 0.0])
     alpha = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
@@ -348,3 +354,4 @@ def warm_up() -> None:
               np.zeros(8, dtype=np.bool_), np.zeros((10, 4, 4)), np.zeros((8, 4, 4)))
     path_bounds(np.vstack((q, q)), np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)),
                 np.zeros(1), np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)))
+    _warm = True

@@ -74,6 +74,9 @@ class URKinematics:
         self._d = np.array(self.ur.d_m, dtype=float)
         self._a = np.array(self.ur.a_m, dtype=float)
         self._alpha = np.array(self.ur.alpha_rad, dtype=float)
+        # The compiled kernels loaded with the first kinematics of a process (a second or so), not in the
+        # middle of its first motion or check.
+        ik_kernels.warm_up()
 
     def set_tcp(self, T_flange_tcp: np.ndarray) -> None:
         """Replace the TCP offset (4, 4)."""
