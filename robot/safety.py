@@ -220,7 +220,7 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
     # at waypoint i - 1 whatever the joints); a joint move's target solved alone.
     runs: list[tuple[str, np.ndarray, list[int]]] = []
     T_prev = kin.fk_tcp(q_current)
-    finite = [bool(np.all(np.isfinite(T))) for T in mats]
+    finite = np.isfinite(np.asarray(mats, dtype=float).reshape(-1, 4, 4)).all(axis=(1, 2)).tolist()
     for i, T in enumerate(mats):
         if not finite[i]:
             continue
