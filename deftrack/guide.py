@@ -38,6 +38,7 @@ from deftrack.output.run_files import jpeg_round_trip, preview_to_record, write_
 from deftrack.sources.factory import is_live_spec, open_source
 from deftrack.track import iter_tracked, no_frames_error
 from deftrack.tracker.result import TrackResult
+from robot import ik_kernels
 from robot.arm_lock import controller_address
 from robot.base import PathSegment
 from robot.bench import default_cut
@@ -161,15 +162,22 @@ class GuideRun:
 
     def moves_json(self) -> list[dict]:
         """The moves sent (or, in a dry run, that would be), each with its kind, targets and the minimum
-        clearance the collision check found along it (``clearance_m``; the checked moves and the moves
-        sent are the same list in the same order)."""
+        clearance the collision check found along it (``clearance_m``, ``closest``), to the cell alone
+        (``cell_clearance_m``, ``cell_closest``: table, camera, object, obstacles) and between the arm's own
+        parts alone (``self_clearance_m``, ``self_closest``); the checked moves and the moves sent are the
+        same list in the same order."""
         if not self.moves or self.kin is None:
             return []
         docs = [move_json(m, self.kin) for m in self.moves]
-        checked = [{"clearance_m": round(float(c.clearance_m), 5), "closest": c.describe(), "checked_move": c.move}
-                   for c in self.clearances]
+        def kind(c: Clearance | None, key: str) -> dict:
+            return ({f"{key}_clearance_m": round(float(c.clearance_m), 5), f"{key}_closest": c.describe()}
+                    if c is not None else {f"{key}_clearance_m": None, f"{key}_closest": ""})
+
+        checked = [{"clearance_m": round(float(c.clearance_m), 5), "closest": c.describe(), "checked_move": c.move,
+                    **kind(c.to_cell, "cell"), **kind(c.to_self, "self")} for c in self.clearances]
         if len(checked) != len(docs):
-            checked = [{"clearance_m": None, "closest": "", "checked_move": ""}] * len(docs)
+            checked = [{"clearance_m": None, "closest": "", "checked_move": "", **kind(None, "cell"),
+                        **kind(None, "self")}] * len(docs)
         return [{**d, **c, "sent": bool(self.executed)} for d, c in zip(docs, checked, strict=True)]
 
     def to_dict(self) -> dict:
@@ -363,7 +371,9 @@ def prepare_cell(config: Config, calib, T_flange_tcp: np.ndarray) -> None:
     """Build the cell's collision model before the frame (the arm, the tool, the table, the calibrated
     camera, the obstacles; the object's box is set on it per frame) and run the checks once on a
     stand-in cut, so that the checks after the frame only measure: building the model takes tens of
-    milliseconds, and a process's first check pays for its first calls into numpy and Pinocchio."""
+    milliseconds, and a process's first check pays for its first calls into numpy and Pinocchio and for
+    loading the compiled kinematics kernels (:func:`robot.ik_kernels.warm_up`)."""
+    ik_kernels.warm_up()
     kin = kinematics(config.robot.model, T_flange_tcp)
     z = config.safety.table_z_m
     placeholder = (np.array([0.40, -0.05, z]), np.array([0.50, 0.05, z + 0.04]))

@@ -1,20 +1,23 @@
 """Algorithm 1: find the white object and its area of interest (AOI).
 
-Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated copy
-(about 160 px wide), clean it with morphology, take the connected components above ``min_area_px``,
-pick the target, then redo the threshold at full resolution inside the target's box only. White parts
-within about four coarse pixels of each other count as one object (a shaded groove must not cut it apart).
-The AOI mask is the convex hull of the target's white pixels, eroded by ``edge_erode_px`` to drop
-flying pixels at the outline, and restricted to pixels with valid depth.
+Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated view
+(about 160 px wide; the HSV test is one compiled pass, ``kernels.white_mask``), clean it with
+morphology, take the connected components above ``min_area_px``, pick the target, then redo the
+threshold at full resolution inside the target's box only. White parts within about four coarse
+pixels of each other count as one object (a shaded groove must not cut it apart). The AOI mask is the
+convex hull of the target's white pixels, eroded by ``edge_erode_px`` to drop flying pixels at the
+outline, and restricted to pixels with valid depth.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from deftrack.tracker import kernels
 from deftrack.tracker.config import DetectionConfig
 
 #: Width of the decimated image the coarse detection runs on (pixels).
@@ -46,9 +49,30 @@ def _kernel(size_px: int) -> np.ndarray | None:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size_px, size_px))
 
 
+@functools.lru_cache(maxsize=4)
+def _half_widths(size_px: int) -> np.ndarray:
+    """(size_px,) int64: the half-width of the run of ones in each row of the ellipse ``_kernel(size_px)``
+    (-1 for an empty row); [0] when there is no kernel."""
+    k = _kernel(size_px)
+    if k is None:
+        return np.zeros(1, np.int64)
+    c = k.shape[1] // 2
+    out = np.full(k.shape[0], -1, np.int64)
+    for i, row in enumerate(k):
+        cols = np.flatnonzero(row)
+        if cols.size:
+            # OpenCV's ellipse rows are runs centred on the anchor: the interval erosion relies on it.
+            assert cols[-1] - cols[0] + 1 == cols.size and cols[0] + cols[-1] == 2 * c
+            out[i] = c - cols[0]
+    return out
+
+
 def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int, close: bool = True) -> np.ndarray:
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
-    mask = cv2.inRange(hsv, cfg.hsv_low, cfg.hsv_high)
+    """(h, w) uint8 0 / 255: the (h, w, 3) RGB pixels (any strides) within the HSV range, opened (and
+    closed) with an ellipse of ``kernel_px``."""
+    dlo, dhi, check_h = kernels.white_tables(tuple(cfg.hsv_low), tuple(cfg.hsv_high))
+    mask = kernels.white_mask(kernels.writable(rgb), dlo, dhi, check_h, cfg.hsv_low[0], cfg.hsv_high[0],
+                              kernels.HSV_HDIV)
     k = _kernel(kernel_px)
     if k is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
@@ -68,9 +92,9 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     if step == 1:
         small = color_rgb
     elif ws * step == W and hs * step == H:
-        # Nearest-neighbour decimation by a whole factor is every step-th pixel: a strided copy of those
-        # alone, where cv2.resize costs about as much as a pass over the whole frame.
-        small = np.ascontiguousarray(color_rgb[::step, ::step])
+        # Nearest-neighbour decimation by a whole factor is every step-th pixel: the white test reads a
+        # strided view of those alone (cv2.resize costs about as much as a pass over the whole frame).
+        small = color_rgb[::step, ::step]
     else:
         small = cv2.resize(color_rgb, (ws, hs), interpolation=cv2.INTER_NEAREST)
     sx, sy = W / ws, H / hs
@@ -112,12 +136,11 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     cv2.fillConvexPoly(filled, hull, 1)
     bx, by, bw, bh = cv2.boundingRect(hull)
     filled = filled[by:by + bh, bx:bx + bw]
-    k = _kernel(2 * cfg.edge_erode_px + 1)
-    if k is not None:
-        filled = cv2.erode(filled, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
     X0, Y0 = x0 + bx, y0 + by
     d = depth[Y0:Y0 + bh, X0:X0 + bw]
-    aoi = filled.view(bool) & (d != 0)  # filled holds 0 / 1
+    # The hull's fill eroded by an ellipse of 2 edge_erode_px + 1 (as cv2.erode with a zero border), where
+    # there is depth: one interval per row of the convex fill.
+    aoi = kernels.eroded_convex_aoi(filled, _half_widths(2 * cfg.edge_erode_px + 1), kernels.writable(d))
     if int(np.count_nonzero(aoi)) < 3:
         return "the white object has no valid depth"
     return Detection((int(X0), int(Y0), int(bw), int(bh)), aoi, d)

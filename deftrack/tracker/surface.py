@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from deftrack.tracker import kernels
 from deftrack.tracker.fitting import median_of, ransac_rounds_needed
 
 #: Points the surface fit uses (subsampled on a grid), and the subset RANSAC scores hypotheses on.
@@ -110,10 +111,8 @@ class _NormalEquations:
 
 def _cholesky_solve(G: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     """(k,) solution of the symmetric positive definite system ``G x = b``; None when it is not one."""
-    ok, x = cv2.solve(G, b.reshape(-1, 1), flags=cv2.DECOMP_CHOLESKY)
-    if not ok or not np.isfinite(x).all():
-        return None
-    return x[:, 0]
+    ok, x = kernels.cholesky_solve(np.ascontiguousarray(G, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64))
+    return x if ok else None
 
 
 def fit_plane(xn: np.ndarray, yn: np.ndarray, z_m: np.ndarray, inlier_m: float, iterations: int,
@@ -170,61 +169,6 @@ def _frame_from_normal(n: np.ndarray) -> np.ndarray:
     return np.column_stack([e1, e2, n])
 
 
-def _design(p: np.ndarray, q: np.ndarray, dome: bool) -> np.ndarray:
-    """(3, M) or (6, M): the design of the height-field models transposed, rows 1, p, q (and p^2, p q, q^2)."""
-    AT = np.empty((6 if dome else 3, p.size))
-    AT[0] = 1.0
-    AT[1] = p
-    AT[2] = q
-    if dome:
-        np.multiply(p, p, out=AT[3])
-        np.multiply(p, q, out=AT[4])
-        np.multiply(q, q, out=AT[5])
-    return AT
-
-
-def _no_upward_curvature(hpp: float, hpq: float, hqq: float) -> tuple[float, float, float] | None:
-    """The symmetric 2x2 Hessian [[hpp, hpq], [hpq, hqq]] with its positive eigenvalues clipped to zero, as
-    (hpp, hpq, hqq); None when it has none (closed form: np.linalg.eigh costs more than the whole fit
-    round on a 2x2)."""
-    mean, half = 0.5 * (hpp + hqq), 0.5 * (hpp - hqq)
-    rad = float(np.sqrt(half * half + hpq * hpq))
-    hi, lo = mean + rad, mean - rad
-    if hi <= 0.0:
-        return None
-    if lo >= 0.0:
-        return 0.0, 0.0, 0.0
-    # Only the lower eigenvalue stays: lo * v v^T with v its unit eigenvector.
-    v1, v2 = (hpq, lo - hpp) if abs(lo - hpp) >= abs(lo - hqq) else (lo - hqq, hpq)
-    nn = v1 * v1 + v2 * v2
-    return lo * v1 * v1 / nn, lo * v1 * v2 / nn, lo * v2 * v2 / nn
-
-
-def _fit_height(eq: _NormalEquations, rows: np.ndarray, dome: bool) -> np.ndarray | None:
-    """(6,) coefficients of the least-squares plane or dome through the ``rows`` (M,) bool of the design
-    in ``eq``; a dome's upward curvature is clipped to none. None when degenerate (fewer rows than twice
-    the coefficients, or a singular system)."""
-    if int(np.count_nonzero(rows)) < 2 * eq.k:
-        return None
-    G, b = eq.gram(rows)
-    c = _cholesky_solve(G, b)
-    if c is None:
-        return None
-    out = np.zeros(6)
-    out[:c.size] = c
-    if dome:
-        clipped = _no_upward_curvature(2.0 * c[3], c[4], 2.0 * c[5])
-        if clipped is not None:
-            # A valley is not a top: clip the upward curvature to none and refit the plane part under it
-            # (its normal equations: A3^T A3 c3 = A3^T (h - Aq cq)).
-            out[3:] = (0.5 * clipped[0], clipped[1], 0.5 * clipped[2])
-            c3 = _cholesky_solve(G[:3, :3], b[:3] - G[:3, 3:] @ out[3:])
-            if c3 is None:
-                return None
-            out[:3] = c3
-    return out
-
-
 def _mean_of(values: np.ndarray, rows: np.ndarray) -> float:
     """The mean of (M,) ``values`` over the (M,) bool ``rows`` (np.mean's overhead exceeds the work)."""
     return float(values[rows].sum()) / max(int(np.count_nonzero(rows)), 1)
@@ -236,28 +180,12 @@ def _height(coef: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def _trimmed_fit(pqh_t: np.ndarray, start: np.ndarray, thr_m: float, dome: bool
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Trimmed least squares on (3, M) rows p, q, h from the inlier mask ``start``: (coefficients, inlier
-    mask, (M,) residuals h - height) once the inliers settle (at most ``_TRIM_ROUNDS`` rounds)."""
-    AT = _design(pqh_t[0], pqh_t[1], dome)
-    h = pqh_t[2]
-    k = AT.shape[0]
-    eq = _NormalEquations(AT, h)
-    inl = start
-    coef = None
-    for _ in range(_TRIM_ROUNDS):
-        c = _fit_height(eq, inl, dome)
-        if c is None:
-            break
-        coef = c
-        r = h - coef[:k] @ AT
-        new = np.abs(r) < thr_m
-        if np.array_equal(new, inl):
-            return coef, inl, r
-        inl = new
-    if coef is None:
-        return None
-    r = h - coef[:k] @ AT
-    return coef, np.abs(r) < thr_m, r
+    """Trimmed least squares on (3, M) rows p, q, h (metres) from the inlier mask ``start``: (coefficients,
+    inlier mask, (M,) residuals h - height) once the inliers settle (at most ``_TRIM_ROUNDS`` rounds); a
+    dome's upward curvature is clipped to none (a valley is a deformation, never the top). One compiled
+    call (``kernels.trimmed_fit``): the rounds' small normal equations cost less than numpy's calls."""
+    ok, coef, inl, r = kernels.trimmed_fit(pqh_t[0], pqh_t[1], pqh_t[2], start, float(thr_m), dome, _TRIM_ROUNDS)
+    return (coef, inl, r) if ok else None
 
 
 @dataclass
@@ -511,34 +439,21 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
 def deformation_map(z_m: np.ndarray, valid: np.ndarray, xn: np.ndarray, yn: np.ndarray,
                     surface: Surface, depth_scale_m: float = 1.0) -> np.ndarray:
     """(h, w) float32 distance below the surface along its reference normal (metres, deeper = positive),
-    3x3-smoothed over valid pixels only; -1 where there is no valid pixel in reach.
+    3x3-smoothed over valid pixels only; -1 where the pixel is not valid. One compiled pass
+    (``kernels.deformation_map``).
 
     z_m: (h, w) depth, in units of ``depth_scale_m`` metres (float32 metres, or the raw uint16 depth with
-    its scale); valid: (h, w) bool; xn / yn broadcast to (h, w).
+    its scale); valid: (h, w) bool; xn (1, w) or (h, w), yn (h, 1) or (h, w), float32.
     """
     R, c = surface.R_camera_surface, surface.coef
     o = surface.origin_camera_m @ R  # the origin's (p, q, h) seen from the camera centre
-    scale = np.float32(depth_scale_m)
     # below = height(p, q) - h with (p, q, h) = z * (R^T ray) - o: the plane part is one linear function
-    # of the ray times z plus a constant; a dome adds the quadratic terms.
+    # of the ray times z plus a constant; a dome adds the quadratic terms. The scale enters as float32,
+    # the precision the map is computed in.
     lin = c[1] * R[:, 0] + c[2] * R[:, 1] - R[:, 2]
     const = c[0] - c[1] * o[0] - c[2] * o[1] + o[2]
-    f = np.float32
-    # One (h, w) float32 buffer carries the plane part: the map is the tracker's largest array.
-    dv = np.add(f(lin[0] * scale) * xn, f(lin[1] * scale) * yn + f(lin[2] * scale), dtype=np.float32)
-    np.multiply(dv, z_m, out=dv, casting="unsafe")
-    dv += f(const)
-    if surface.kind == "dome":
-        zs = z_m.astype(np.float32) * scale
-        p = (f(R[0, 0]) * xn + (f(R[1, 0]) * yn + f(R[2, 0]))) * zs - f(o[0])
-        q = (f(R[0, 1]) * xn + (f(R[1, 1]) * yn + f(R[2, 1]))) * zs - f(o[1])
-        dv += (f(c[3]) * p + f(c[4]) * q) * p + f(c[5]) * q * q
-    vf = valid.view(np.uint8)
-    np.multiply(dv, vf, out=dv, casting="unsafe")
-    num = cv2.blur(dv, (3, 3), dst=dv)
-    den = cv2.boxFilter(vf, cv2.CV_32F, (3, 3))
-    # A zero count only occurs at an invalid pixel, which is set to -1 below: no guard against it needed
-    # (cv2.divide gives inf/nan there without numpy's warning).
-    cv2.divide(num, den, dst=num)
-    np.copyto(num, np.float32(-1.0), where=~valid)
-    return num
+    h, w = z_m.shape
+    xn2 = np.ascontiguousarray(xn, dtype=np.float32).reshape(-1, w)
+    yn2 = np.ascontiguousarray(yn, dtype=np.float32).reshape(h, -1)
+    return kernels.deformation_map(kernels.writable(z_m), valid, xn2, yn2, lin, float(const),
+                                   surface.kind == "dome", R, o, c, float(np.float32(depth_scale_m)))

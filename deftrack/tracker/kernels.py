@@ -1,0 +1,568 @@
+"""Compiled per-pixel and per-scan-line kernels of the tracker (numba, cached on disk).
+
+Each kernel fuses what were several numpy/OpenCV passes over the object's box: on the few hundred
+thousand pixels of one box, the per-call overhead of each small numpy call and the memory traffic of
+each intermediate array cost more than the arithmetic. ``warm_up()`` loads (or compiles) every kernel
+for the argument types the tracker passes, so that cost lands before the first frame, not on it.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import numba
+import numpy as np
+
+# Division by zero gives inf/nan as in numpy (no per-division check that would stop the loops from
+# vectorising): the kernels never keep such a value.
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+#: OpenCV's fixed-point tables for 8-bit RGB -> HSV (hsv_shift = 12; H in 0..179).
+_HSV_SHIFT = 12
+HSV_SDIV = np.array([0] + [int(np.rint((255 << _HSV_SHIFT) / i)) for i in range(1, 256)], dtype=np.int64)
+HSV_HDIV = np.array([0] + [int(np.rint((180 << _HSV_SHIFT) / (6.0 * i))) for i in range(1, 256)], dtype=np.int64)
+#: The largest hue OpenCV's 8-bit conversion gives (a hue range from 0 to this tests nothing).
+HSV_H_MAX = 179
+
+
+@functools.lru_cache(maxsize=8)
+def white_tables(lo: tuple[int, int, int], hi: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, bool]:
+    """For the HSV range [lo, hi]: (256,) int64 ``dlo`` / ``dhi`` per V = max(R, G, B): a pixel's V and S
+    lie in range exactly when its max - min lies in [dlo[V], dhi[V]] (S grows with it at a fixed V; an
+    empty range where V itself is out of range), and whether the hue needs testing at all."""
+    v = np.arange(256)[:, None]
+    diff = np.arange(256)[None, :]
+    s = (diff * HSV_SDIV[v] + (1 << (_HSV_SHIFT - 1))) >> _HSV_SHIFT
+    ok = (diff <= v) & (s >= lo[1]) & (s <= hi[1]) & (v >= lo[2]) & (v <= hi[2])
+    dlo = np.where(ok.any(axis=1), ok.argmax(axis=1), 256).astype(np.int64)
+    dhi = np.where(ok.any(axis=1), 255 - ok[:, ::-1].argmax(axis=1), -1).astype(np.int64)
+    # S is monotonic in the difference, so the allowed differences are one run per V.
+    assert all(ok[i, dlo[i]:dhi[i] + 1].all() for i in range(256) if dhi[i] >= 0)
+    return dlo, dhi, not (lo[0] <= 0 and hi[0] >= HSV_H_MAX)
+
+
+@numba.njit(**_JIT)
+def white_mask(rgb, dlo, dhi, check_h, h_lo, h_hi, hdiv):  # pragma: no cover - compiled
+    """(h, w) uint8 255 where the (h, w, 3) uint8 RGB pixel's HSV (OpenCV's 8-bit conversion, H 0-179)
+    lies within the range that ``white_tables`` gave ``dlo`` / ``dhi`` / ``check_h`` for (and, when
+    ``check_h``, H within [h_lo, h_hi]), else 0: ``cv2.inRange(cv2.cvtColor(rgb, COLOR_RGB2HSV), lo, hi)``
+    in one pass, with no HSV image. ``hdiv``: ``HSV_HDIV``."""
+    h, w = rgb.shape[0], rgb.shape[1]
+    out = np.empty((h, w), dtype=np.uint8)
+    half = 1 << (_HSV_SHIFT - 1)
+    for y in range(h):
+        for x in range(w):
+            r = np.int64(rgb[y, x, 0])
+            g = np.int64(rgb[y, x, 1])
+            b = np.int64(rgb[y, x, 2])
+            v = max(r, max(g, b))
+            diff = v - min(r, min(g, b))
+            ok = (diff >= dlo[v]) & (diff <= dhi[v])
+            if ok and check_h:
+                if v == r:
+                    hh = g - b
+                elif v == g:
+                    hh = b - r + 2 * diff
+                else:
+                    hh = r - g + 4 * diff
+                hh = (hh * hdiv[diff] + half) >> _HSV_SHIFT
+                if hh < 0:
+                    hh += 180
+                ok = hh >= h_lo and hh <= h_hi
+            out[y, x] = 255 if ok else 0
+    return out
+
+
+@numba.njit(**_JIT)
+def deformation_map(depth, valid, xn, yn, lin, const, dome, R, o, c, scale):  # pragma: no cover - compiled
+    """(h, w) float32 distance below the surface along its reference normal (metres, deeper = positive),
+    averaged over the valid pixels of each 3x3 neighbourhood (OpenCV's reflect-101 border); -1 where the
+    pixel itself is not valid.
+
+    depth: (h, w) uint16 raw depth (``scale`` metres per unit); valid: (h, w) bool; xn / yn: float32
+    normalised camera coordinates, (1, w) or (h, w) and (h, 1) or (h, w); lin (3,) / const: the plane
+    part (below = z * lin . (x, y, 1) + const); dome: add the quadratic terms of coefficients c (6,) in
+    the surface frame R (3, 3) with origin o (3,) = origin_camera_m @ R. All float32 as the plane part was.
+    """
+    h, w = depth.shape
+    f = np.float32
+    l0, l1, l2 = f(lin[0] * scale), f(lin[1] * scale), f(lin[2] * scale)
+    k0 = f(const)
+    fs = f(scale)
+    r00, r10, r20 = f(R[0, 0]), f(R[1, 0]), f(R[2, 0])
+    r01, r11, r21 = f(R[0, 1]), f(R[1, 1]), f(R[2, 1])
+    o0, o1 = f(o[0]), f(o[1])
+    c3, c4, c5 = f(c[3]), f(c[4]), f(c[5])
+    x_rows, y_cols = xn.shape[0] > 1, yn.shape[1] > 1
+    # The valid values and counts, summed over each row's 3 neighbours (reflect-101 at the box's edges:
+    # the column before the first is the second, the one after the last the last but one).
+    hsum = np.empty((h, w), dtype=np.float32)
+    hcnt = np.empty((h, w), dtype=np.float32)
+    dv = np.empty(w, dtype=np.float32)
+    cv = np.empty(w, dtype=np.float32)
+    yr = np.empty(w, dtype=np.float32)
+    drow = np.empty(w, dtype=depth.dtype)
+    for y in range(h):
+        xr = xn[y] if x_rows else xn[0]
+        if y_cols:
+            yr[:] = yn[y]
+        else:
+            yr[:] = yn[y, 0]
+        # The row into a contiguous buffer first: the depth is a view into the frame (strides known only
+        # at run time), which would keep the arithmetic below from vectorising.
+        src = depth[y]
+        for x in range(w):
+            drow[x] = src[x]
+        vrow = valid[y]
+        # Branch-free inner loops (one per model) that the compiler can vectorise.
+        if dome:
+            for x in range(w):
+                xx, yy = xr[x], yr[x]
+                z = f(drow[x])
+                zs = z * fs
+                p = (r00 * xx + (r10 * yy + r20)) * zs - o0
+                q = (r01 * xx + (r11 * yy + r21)) * zs - o1
+                v = (l0 * xx + (l1 * yy + l2)) * z + k0 + ((c3 * p + c4 * q) * p + c5 * q * q)
+                dv[x] = v if vrow[x] else f(0.0)
+        else:
+            for x in range(w):
+                v = (l0 * xr[x] + (l1 * yr[x] + l2)) * f(drow[x]) + k0
+                dv[x] = v if vrow[x] else f(0.0)
+        for x in range(w):
+            cv[x] = f(1.0) if vrow[x] else f(0.0)
+        if w == 1:
+            hsum[y, 0], hcnt[y, 0] = dv[0], cv[0]
+            continue
+        hsum[y, 0] = dv[1] + dv[0] + dv[1]
+        hcnt[y, 0] = cv[1] + cv[0] + cv[1]
+        for x in range(1, w - 1):
+            hsum[y, x] = dv[x - 1] + dv[x] + dv[x + 1]
+            hcnt[y, x] = cv[x - 1] + cv[x] + cv[x + 1]
+        hsum[y, w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
+        hcnt[y, w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
+    out = np.empty((h, w), dtype=np.float32)
+    for y in range(h):
+        ya = y - 1 if y > 0 else min(1, h - 1)
+        yb = y + 1 if y < h - 1 else max(h - 2, 0)
+        for x in range(w):
+            num = hsum[ya, x] + hsum[y, x] + hsum[yb, x]
+            den = hcnt[ya, x] + hcnt[y, x] + hcnt[yb, x]
+            out[y, x] = num / den if valid[y, x] else f(-1.0)
+    return out
+
+
+@numba.njit(**_JIT)
+def scan_maxima(d, stride, floor_m, k, run_level, run_factor):  # pragma: no cover - compiled
+    """The groove maximum of every ``stride``-th scan line (row) of ``d`` ((n_t, n) float32 deformation,
+    -1 = invalid; a transposed view scans columns): ((K,) int64 scan-line indices into ``d``, (K,) float64
+    sub-pixel positions along them, (K,) float64 peak depths, the number of scanned lines with any valid
+    pixel). See ``fitting.scan_maxima`` for the rule and the position (``peak_centroid_line``)."""
+    n_t, n = d.shape
+    m = (n_t + stride - 1) // stride
+    rows = np.empty(m, dtype=np.int64)
+    pos = np.empty(m, dtype=np.float64)
+    peaks = np.empty(m, dtype=np.float64)
+    count = 0
+    n_lines = 0
+    for i in range(m):
+        r = i * stride
+        any_valid = False
+        first_low = n
+        last_low = n - 1
+        for j in range(n):
+            v = d[r, j]
+            if v > -1.0:
+                any_valid = True
+                if v < floor_m:
+                    if first_low == n:
+                        first_low = j
+                    last_low = j
+        if any_valid:
+            n_lines += 1
+        best = np.float32(-1.0)
+        idx = 0
+        for j in range(first_low + 1, last_low):
+            if d[r, j] > best:
+                best = d[r, j]
+                idx = j
+        if not best >= floor_m:
+            continue
+        rows[count] = i
+        pos[count] = peak_centroid_line(d, r, idx, best, k, run_level, run_factor)
+        peaks[count] = best
+        count += 1
+    return rows[:count], pos[:count], peaks[:count], n_lines
+
+
+@numba.njit(**_JIT)
+def peak_centroid_line(d, r, idx, peak, k, run_level, run_factor):  # pragma: no cover - compiled
+    """Sub-pixel position along scan line ``d[r]`` of the peak at ``idx`` of height ``peak`` (float32):
+    the centroid of the part above half the peak, over ``k`` positions either side and the contiguous run
+    around ``idx`` above ``run_level`` x the peak (followed up to 3 k, then ``run_factor`` x k, positions
+    while it reaches the window's edge). Positions in ``d``'s columns."""
+    n = d.shape[1]
+    half = np.float32(0.5) * peak
+    level = np.float32(run_level) * peak
+    big = k
+    out = 0.0
+    for stage in range(3):
+        if stage == 1:
+            big = 3 * k
+        elif stage == 2:
+            big = run_factor * k
+        # The run of positions above the level, followed outwards from the peak up to ``big``.
+        right = 0
+        while right < big and idx + right + 1 < n and d[r, idx + right + 1] >= level:
+            right += 1
+        left = 0
+        while left < big and idx - left - 1 >= 0 and d[r, idx - left - 1] >= level:
+            left += 1
+        if big > k:
+            reach = right == big or left == big
+            a, b = idx - max(left, k), idx + max(right, k)
+        else:
+            # Only the window: it reaches when a position at its edge lies above the level.
+            reach = ((idx + k < n and d[r, idx + k] >= level)
+                     or (idx - k >= 0 and d[r, idx - k] >= level))
+            a, b = idx - k, idx + k
+        num = 0.0
+        den = 0.0
+        for j in range(max(a, 0), min(b, n - 1) + 1):
+            wt = d[r, j] - half
+            if wt > 0:
+                num += np.float64(wt) * j
+                den += wt
+        out = num / max(den, 1e-12)
+        if not reach:
+            break
+    return out
+
+
+@numba.njit(**_JIT)
+def cholesky_solve(G, b):  # pragma: no cover - compiled
+    """(ok, (k,) x) with ``G x = b`` for the (k, k) symmetric positive definite ``G`` and (k,) ``b`` by a
+    Cholesky factorisation; ok is False (x undefined) when ``G`` is not positive definite."""
+    k = G.shape[0]
+    L = np.zeros((k, k))
+    x = np.zeros(k)
+    for i in range(k):
+        for j in range(i + 1):
+            acc = G[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            if i == j:
+                if not acc > 2.220446049250313e-16:
+                    return False, x
+                L[i, i] = np.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    y = np.zeros(k)
+    for i in range(k):
+        acc = b[i]
+        for m in range(i):
+            acc -= L[i, m] * y[m]
+        y[i] = acc / L[i, i]
+    for i in range(k - 1, -1, -1):
+        acc = y[i]
+        for m in range(i + 1, k):
+            acc -= L[m, i] * x[m]
+        x[i] = acc / L[i, i]
+    for i in range(k):
+        if not np.isfinite(x[i]):
+            return False, x
+    return True, x
+
+
+@numba.njit(**_JIT)
+def _no_upward_curvature(hpp, hpq, hqq):  # pragma: no cover - compiled
+    """The symmetric 2x2 Hessian [[hpp, hpq], [hpq, hqq]] with its positive eigenvalues clipped to zero:
+    (changed, hpp, hpq, hqq); changed is False when it has none."""
+    mean, half = 0.5 * (hpp + hqq), 0.5 * (hpp - hqq)
+    rad = np.sqrt(half * half + hpq * hpq)
+    hi, lo = mean + rad, mean - rad
+    if hi <= 0.0:
+        return False, hpp, hpq, hqq
+    if lo >= 0.0:
+        return True, 0.0, 0.0, 0.0
+    # Only the lower eigenvalue stays: lo * v v^T with v its unit eigenvector.
+    if abs(lo - hpp) >= abs(lo - hqq):
+        v1, v2 = hpq, lo - hpp
+    else:
+        v1, v2 = lo - hqq, hpq
+    nn = v1 * v1 + v2 * v2
+    return True, lo * v1 * v1 / nn, lo * v1 * v2 / nn, lo * v2 * v2 / nn
+
+
+@numba.njit(**_JIT)
+def _fit_height(p, q, h, rows, dome):  # pragma: no cover - compiled
+    """(ok, (6,) coefficients) of the least-squares plane (k = 3) or dome (k = 6) ``h = c0 + c1 p + c2 q +
+    c3 p^2 + c4 p q + c5 q^2`` through the points where (M,) bool ``rows`` is True, a dome's upward
+    curvature clipped to none (and the plane part refitted under the clipped curvature); not ok when
+    degenerate (fewer rows than twice the coefficients, or a singular system)."""
+    k = 6 if dome else 3
+    m = p.shape[0]
+    G = np.zeros((k, k))
+    b = np.zeros(k)
+    a = np.empty(k)
+    n = 0
+    for i in range(m):
+        if not rows[i]:
+            continue
+        n += 1
+        a[0], a[1], a[2] = 1.0, p[i], q[i]
+        if dome:
+            a[3], a[4], a[5] = p[i] * p[i], p[i] * q[i], q[i] * q[i]
+        for j in range(k):
+            b[j] += a[j] * h[i]
+            for l in range(j + 1):
+                G[j, l] += a[j] * a[l]
+    out = np.zeros(6)
+    if n < 2 * k:
+        return False, out
+    for j in range(k):
+        for l in range(j + 1, k):
+            G[j, l] = G[l, j]
+    ok, c = cholesky_solve(G, b)
+    if not ok:
+        return False, out
+    out[:k] = c
+    if dome:
+        changed, cpp, cpq, cqq = _no_upward_curvature(2.0 * c[3], c[4], 2.0 * c[5])
+        if changed:
+            # A valley is not a top: clip the upward curvature to none and refit the plane part under it
+            # (its normal equations: A3^T A3 c3 = A3^T (h - Aq cq)).
+            out[3], out[4], out[5] = 0.5 * cpp, cpq, 0.5 * cqq
+            rhs = np.empty(3)
+            for j in range(3):
+                rhs[j] = b[j] - (G[j, 3] * out[3] + G[j, 4] * out[4] + G[j, 5] * out[5])
+            ok, c3 = cholesky_solve(np.ascontiguousarray(G[:3, :3]), rhs)
+            if not ok:
+                return False, out
+            out[:3] = c3
+    return True, out
+
+
+@numba.njit(**_JIT)
+def trimmed_fit(p, q, h, start, thr_m, dome, rounds):  # pragma: no cover - compiled
+    """Trimmed least squares of the plane or dome (see ``_fit_height``) on the (M,) points p, q, h
+    (metres, a surface frame) from the inlier mask ``start``: refit on the points within ``thr_m`` until
+    the inliers settle, at most ``rounds`` fits. (ok, (6,) coefficients, (M,) inlier mask, (M,) residuals
+    h - height); not ok when not even the first fit could be made."""
+    m = p.shape[0]
+    inl = start.copy()
+    new = np.empty(m, dtype=np.bool_)
+    r = np.empty(m)
+    coef = np.zeros(6)
+    have = False
+    for _ in range(rounds):
+        ok, c = _fit_height(p, q, h, inl, dome)
+        if not ok:
+            break
+        coef = c
+        have = True
+        same = True
+        for i in range(m):
+            pi, qi = p[i], q[i]
+            r[i] = h[i] - (c[0] + c[1] * pi + c[2] * qi + c[3] * pi * pi + c[4] * pi * qi + c[5] * qi * qi)
+            new[i] = abs(r[i]) < thr_m
+            same = same and new[i] == inl[i]
+        if same:
+            return True, coef, inl, r
+        inl[:] = new
+    if not have:
+        return False, coef, inl, r
+    c = coef
+    for i in range(m):
+        pi, qi = p[i], q[i]
+        r[i] = h[i] - (c[0] + c[1] * pi + c[2] * qi + c[3] * pi * pi + c[4] * pi * qi + c[5] * qi * qi)
+        inl[i] = abs(r[i]) < thr_m
+    return True, coef, inl, r
+
+
+@numba.njit(**_JIT)
+def fit_grid(depth, valid, xn, yn, step, scale, jump_limit):  # pragma: no cover - compiled
+    """The surface fit's points: every ``step``-th pixel (rows and columns) of the box where (h, w) bool
+    ``valid``, in row-major order. ((3, M) float64 rows x z, y z, z: camera frame, metres, with z the raw
+    (h, w) uint16 ``depth`` times ``scale`` in float32 and x / y the float32 normalised coordinates, (1, w)
+    or (h, w) and (h, 1) or (h, w); (M,) bool: no valid pixel 2 px away (up, down, left, right, clipped at
+    the box's border) differs from it by more than ``jump_limit`` raw units.)"""
+    h, w = depth.shape
+    rows = (h + step - 1) // step
+    cols = (w + step - 1) // step
+    n = 0
+    for i in range(rows):
+        for j in range(cols):
+            if valid[i * step, j * step]:
+                n += 1
+    P = np.empty((3, n))
+    smooth = np.empty(n, dtype=np.bool_)
+    fs = np.float32(scale)
+    x_rows, y_cols = xn.shape[0] > 1, yn.shape[1] > 1
+    k = 0
+    for i in range(rows):
+        y = i * step
+        for j in range(cols):
+            x = j * step
+            if not valid[y, x]:
+                continue
+            d = depth[y, x]
+            z = np.float64(np.float32(d) * fs)
+            xx = xn[y, x] if x_rows else xn[0, x]
+            yy = yn[y, x] if y_cols else yn[y, 0]
+            P[0, k] = xx * z
+            P[1, k] = yy * z
+            P[2, k] = z
+            ok = True
+            for nb in (depth[y, min(x + 2, w - 1)], depth[y, max(x - 2, 0)],
+                       depth[min(y + 2, h - 1), x], depth[max(y - 2, 0), x]):
+                if nb != 0 and abs(np.int64(nb) - np.int64(d)) > jump_limit:
+                    ok = False
+            smooth[k] = ok
+            k += 1
+    return P, smooth
+
+
+@numba.njit(**_JIT)
+def ridge_along(d, si, k, floor_m, deepest_m):  # pragma: no cover - compiled
+    """On every scan line i of ``d`` ((n_t, n) float32 deformation, -1 = invalid; a transposed view scans
+    columns), the groove's ridge within ``k`` positions of the predicted position ``si[i]`` ((n_t,) int64,
+    clipped into the line): ((n_t,) float64 centroid of the window's part above half its deepest value,
+    positions in ``d``'s columns; (n_t,) bool: the ridge counts, see ``fitting.extend_along``)."""
+    n_t, n = d.shape
+    pos = np.empty(n_t)
+    ok = np.empty(n_t, dtype=np.bool_)
+    f = np.float32
+    for i in range(n_t):
+        c = si[i]
+        peak = f(-np.inf)
+        jbest = 0
+        for j in range(2 * k + 1):
+            x = min(max(c - k + j, 0), n - 1)
+            v = d[i, x]
+            if v > peak:
+                peak, jbest = v, j
+        half = f(0.5) * peak
+        num = 0.0
+        den = 0.0
+        for j in range(2 * k + 1):
+            x = min(max(c - k + j, 0), n - 1)
+            wt = max(d[i, x] - half, f(0.0))
+            num += np.float64(wt) * x
+            den += wt
+        pos[i] = num / max(den, 1e-12)
+        centre = d[i, min(max(c, 0), n - 1)]
+        flat_bottom = peak - centre < 0.1 * deepest_m
+        ok[i] = (c >= 0 and c < n and peak >= floor_m and peak <= 1.5 * deepest_m
+                 and (abs(jbest - k) < k or flat_bottom))
+    return pos, ok
+
+
+@numba.njit(**_JIT)
+def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compiled
+    """(h, w) bool: the (h, w) uint8 0/1 fill of a convex polygon, eroded by a symmetric structuring
+    element given as ``half_widths`` ((2r + 1,) int64: the half-width of its run of ones in each row, -1
+    for an empty row; ``cv2.erode`` with a zero border), and where the (h, w) ``depth`` is not 0.
+
+    A convex fill is one run per row, so the erosion is one interval per row (no pass per kernel
+    element); a row with a gap (a fill clipped at the border can have one) is checked pixel by pixel
+    through the runs of ones either side of each pixel."""
+    h, w = filled.shape
+    r = (half_widths.shape[0] - 1) // 2
+    first = np.full(h, w, dtype=np.int64)
+    last = np.full(h, -1, dtype=np.int64)
+    whole = np.ones(h, dtype=np.bool_)
+    for y in range(h):
+        n = 0
+        for x in range(w):
+            if filled[y, x]:
+                if first[y] == w:
+                    first[y] = x
+                last[y] = x
+                n += 1
+        whole[y] = n == last[y] - first[y] + 1
+    # Ones to the left / right of each pixel including it, for the rows with a gap only (no arrays the
+    # size of the box when there is none, as for a fill that lies inside the box).
+    gaps = not whole.all()
+    left = np.zeros((h, w) if gaps else (1, 1), dtype=np.int32)
+    right = np.zeros((h, w) if gaps else (1, 1), dtype=np.int32)
+    for y in range(h):
+        if not whole[y]:
+            run = 0
+            for x in range(w):
+                run = run + 1 if filled[y, x] else 0
+                left[y, x] = run
+            run = 0
+            for x in range(w - 1, -1, -1):
+                run = run + 1 if filled[y, x] else 0
+                right[y, x] = run
+    out = np.zeros((h, w), dtype=np.bool_)
+    for y in range(h):
+        lo, hi = 0, w - 1
+        exact = True
+        for dy in range(-r, r + 1):
+            hw = half_widths[dy + r]
+            if hw < 0:
+                continue
+            yy = y + dy
+            if yy < 0 or yy >= h:
+                lo, hi = 1, 0
+                break
+            lo = max(lo, first[yy] + hw)
+            hi = min(hi, last[yy] - hw)
+            exact = exact and whole[yy]
+        for x in range(max(lo, 0), min(hi, w - 1) + 1):
+            ok = depth[y, x] != 0
+            if ok and not exact:
+                for dy in range(-r, r + 1):
+                    hw = half_widths[dy + r]
+                    yy = y + dy
+                    if hw >= 0 and not whole[yy] and (left[yy, x] <= hw or right[yy, x] <= hw):
+                        ok = False
+                        break
+            out[y, x] = ok
+    return out
+
+
+def writable(a: np.ndarray) -> np.ndarray:
+    """``a`` itself, or a copy when it is read-only (a frame decoded straight from a buffer): numba
+    compiles a kernel apart for read-only arrays, and ``warm_up`` prepares the writable ones only."""
+    return a if a.flags.writeable else a.copy()
+
+
+_warm = False
+
+
+def warm_up() -> float:
+    """Load (from the on-disk cache) or compile every kernel for the types the tracker passes; returns
+    the seconds it took (0 once done). ``Tracker()`` calls it: the cost lands before the first frame."""
+    global _warm
+    if _warm:
+        return 0.0
+    t0 = time.perf_counter()
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    dlo, dhi, _ = white_tables((0, 0, 0), (179, 255, 255))
+    for view in (rgb, rgb[::2, ::2]):
+        white_mask(view, dlo, dhi, True, 0, 179, HSV_HDIV)
+    # The box's depth is a view into the frame; a box as wide as the frame is a contiguous one.
+    depths = (np.ones((4, 8), np.uint16)[:, 2:6], np.ones((4, 4), np.uint16))
+    valid = np.ones((4, 4), bool)
+    grids = ((np.zeros((1, 4), np.float32), np.zeros((4, 1), np.float32)),
+             (np.zeros((4, 4), np.float32), np.zeros((4, 4), np.float32)))
+    for depth in depths:
+        for xn, yn in grids:
+            deformation_map(depth, valid, xn, yn, np.zeros(3), 0.0, True, np.eye(3), np.zeros(3), np.zeros(6), 1e-3)
+            fit_grid(depth, valid, xn, yn, 2, 1e-3, 5.0)
+    d = np.zeros((4, 4), np.float32)
+    for dd in (d, d.T):
+        scan_maxima(dd, 1, 0.001, 3, 0.8, 8)
+    for dd in (d, d.T):
+        ridge_along(dd, np.zeros(4, np.int64), 2, 0.001, 0.01)
+    pts = np.zeros(12)
+    for dome in (False, True):
+        trimmed_fit(pts, pts, pts, np.ones(12, bool), 0.001, dome, 5)
+    cholesky_solve(np.eye(3), np.zeros(3))
+    for depth in depths:
+        eroded_convex_aoi(np.ones((4, 4), np.uint8), np.zeros(3, np.int64), depth)
+    _warm = True
+    return time.perf_counter() - t0

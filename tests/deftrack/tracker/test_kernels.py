@@ -1,0 +1,286 @@
+"""The compiled kernels against the numpy/OpenCV passes they replace (those are written out here as the
+reference): the HSV test bit for bit over every 8-bit colour, the deformation map and the scan-line maxima
+to float32 rounding on rendered scenes."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from deftrack.synthetic.scene import SceneSpec, render
+from deftrack.tracker import kernels
+from deftrack.tracker.config import DetectionConfig, TrackerConfig
+from deftrack.tracker.detection import detect_object
+from deftrack.tracker.fitting import PEAK_RUN_LEVEL, PEAK_RUN_MAX_FACTOR, clamp, scan_maxima
+from deftrack.tracker.surface import deformation_map
+from deftrack.tracker.tracker import _fit_surface
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.mark.parametrize(("lo", "hi"), [((0, 0, 150), (179, 70, 255)), ((10, 20, 30), (100, 200, 240)),
+                                        ((170, 5, 5), (179, 250, 250)), ((0, 0, 0), (0, 255, 255))])
+def test_white_mask_equals_opencv_hsv_in_range_on_every_colour(lo, hi) -> None:
+    code = np.arange(1 << 24, dtype=np.uint32)
+    rgb = np.stack([(code >> 16) & 255, (code >> 8) & 255, code & 255], -1).astype(np.uint8).reshape(4096, 4096, 3)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    assert int(hsv[..., 0].max()) == kernels.HSV_H_MAX
+    want = cv2.inRange(hsv, lo, hi)
+    dlo, dhi, check_h = kernels.white_tables(lo, hi)
+    got = kernels.white_mask(rgb, dlo, dhi, check_h, lo[0], hi[0], kernels.HSV_HDIV)
+    assert int(np.count_nonzero(got != want)) == 0
+    # A strided view (the coarse detection's) reads the same pixels; the hue, tested or not, agrees.
+    got = kernels.white_mask(rgb[::7, ::5], dlo, dhi, True, lo[0], hi[0], kernels.HSV_HDIV)
+    assert int(np.count_nonzero(got != want[::7, ::5])) == 0
+
+
+def _deformation_map_reference(z_raw, valid, xn, yn, surface, depth_scale_m):
+    """The numpy/OpenCV passes the kernel replaced: the plane (and dome) part per pixel, then a 3x3 box
+    filter of the valid values over the 3x3 count of valid pixels."""
+    R, c = surface.R_camera_surface, surface.coef
+    o = surface.origin_camera_m @ R
+    scale = np.float32(depth_scale_m)
+    lin = c[1] * R[:, 0] + c[2] * R[:, 1] - R[:, 2]
+    const = c[0] - c[1] * o[0] - c[2] * o[1] + o[2]
+    f = np.float32
+    dv = np.add(f(lin[0] * scale) * xn, f(lin[1] * scale) * yn + f(lin[2] * scale), dtype=np.float32)
+    np.multiply(dv, z_raw, out=dv, casting="unsafe")
+    dv += f(const)
+    if surface.kind == "dome":
+        zs = z_raw.astype(np.float32) * scale
+        p = (f(R[0, 0]) * xn + (f(R[1, 0]) * yn + f(R[2, 0]))) * zs - f(o[0])
+        q = (f(R[0, 1]) * xn + (f(R[1, 1]) * yn + f(R[2, 1]))) * zs - f(o[1])
+        dv += (f(c[3]) * p + f(c[4]) * q) * p + f(c[5]) * q * q
+    vf = valid.astype(np.float32)
+    num = cv2.blur(dv * vf, (3, 3))
+    den = cv2.blur(vf, (3, 3))
+    out = np.where(valid, num / np.where(den > 0, den, 1.0), -1.0).astype(np.float32)
+    return out
+
+
+def _scene(sag_m: float, camera_height_m: float, angle_deg: float, groove_width_m: float | None = None):
+    kw = {} if groove_width_m is None else {"groove_width_m": groove_width_m}
+    frame = render(SceneSpec(width=1280, height=720, camera_height_m=camera_height_m, groove_angle_deg=angle_deg,
+                             sponge_top_sag_m=sag_m, hole_fraction=0.02, seed=3, **kw)).frame
+    det = detect_object(frame.color_rgb, frame.depth, DetectionConfig())
+    assert not isinstance(det, str), det
+    surface, xn, yn = _fit_surface(det, frame, TrackerConfig(), np.random.default_rng(0))
+    return frame, det, surface, xn, yn
+
+
+@pytest.mark.parametrize(("sag_m", "camera_height_m", "angle_deg"), [(0.0, 0.6, 20.0), (0.008, 0.35, -35.0),
+                                                                     (0.0, 0.29, 70.0)])
+def test_deformation_map_equals_the_box_filter_reference(sag_m, camera_height_m, angle_deg) -> None:
+    frame, det, surface, xn, yn = _scene(sag_m, camera_height_m, angle_deg)
+    assert surface.kind == ("dome" if sag_m else "plane")
+    got = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    want = _deformation_map_reference(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    assert np.array_equal(got == -1.0, want == -1.0)
+    # float32 sums in a different order: within a few float32 roundings of values of ~0.01-0.3 m.
+    assert float(np.abs(got - want).max()) <= 1e-7
+
+
+def _window_centroid_reference(d, rows, idx, peak, k, big):
+    n = d.shape[1]
+    offs = np.arange(-big, big + 1)
+    pos = idx[:, None] + offs[None, :]
+    inside = (pos >= 0) & (pos < n)
+    vals = d[rows[:, None], clamp(pos, 0, n - 1)]
+    above = inside & (vals >= (PEAK_RUN_LEVEL * peak)[:, None])
+    if big > k:
+        run = np.empty_like(above)
+        run[:, big:] = np.logical_and.accumulate(above[:, big:], axis=1)
+        run[:, :big + 1] = np.logical_and.accumulate(above[:, big::-1], axis=1)[:, ::-1]
+        reach = run[:, 0] | run[:, -1]
+        run[:, big - k:big + k + 1] = True
+        inside &= run
+    else:
+        reach = above[:, 0] | above[:, -1]
+    wts = np.where(inside, np.maximum(vals - 0.5 * peak[:, None], 0.0), 0.0)
+    return (wts * pos).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12), reach
+
+
+def _scan_maxima_reference(defo, scan, floor_m, k):
+    """The numpy passes the kernel replaced: ((K,) scan index, (K,) sub-pixel position, (K,) peak, lines)."""
+    d_all = defo if scan == "rows" else defo.T
+    stride = -(-d_all.shape[0] // 128)
+    d = d_all[::stride]
+    valid = d > -1.0
+    n_lines = int(np.count_nonzero(valid.any(axis=1)))
+    low = valid & (d < floor_m)
+    n = d.shape[1]
+    first_low = np.where(low.any(axis=1), low.argmax(axis=1), n)
+    last_low = n - 1 - low[:, ::-1].argmax(axis=1)
+    pos = np.arange(n)[None, :]
+    interior = (pos > first_low[:, None]) & (pos < last_low[:, None])
+    dd = np.where(interior, d, np.float32(-1.0))
+    idx = dd.argmax(axis=1)
+    rows = np.arange(d.shape[0])
+    peak = dd[rows, idx]
+    keep = peak >= floor_m
+    rows, idx, peak = rows[keep], idx[keep], peak[keep]
+    out, todo = _window_centroid_reference(d, rows, idx, peak, k, k)
+    for big in (3 * k, PEAK_RUN_MAX_FACTOR * k):
+        if not todo.any():
+            break
+        sel = np.flatnonzero(todo)
+        out[sel], reach = _window_centroid_reference(d, rows[sel], idx[sel], peak[sel], k, big)
+        todo = np.zeros_like(todo)
+        todo[sel] = reach
+    return rows * stride, out, peak.astype(np.float64), n_lines
+
+
+@pytest.mark.parametrize(("sag_m", "camera_height_m", "angle_deg", "width_m"),
+                         [(0.0, 0.6, 20.0, None), (0.008, 0.35, -35.0, None), (0.0, 0.29, 70.0, 0.03)])
+def test_scan_maxima_equal_the_numpy_reference(sag_m, camera_height_m, angle_deg, width_m) -> None:
+    frame, det, surface, xn, yn = _scene(sag_m, camera_height_m, angle_deg, width_m)
+    defo = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    x0, y0 = det.origin_px
+    crossed = 0
+    for scan in ("rows", "columns"):
+        for half in (3, 4):
+            got = scan_maxima(defo, det.origin_px, scan, 0.0015, half)
+            t, s, peak, n_lines = _scan_maxima_reference(defo, scan, 0.0015, half)
+            t0, s0 = (y0, x0) if scan == "rows" else (x0, y0)
+            assert got.n_lines == n_lines
+            assert np.array_equal(got.t, t + t0)
+            assert np.array_equal(got.value_m, peak)
+            # Sums of float32 weights in a different order: within 1e-4 px.
+            assert float(np.abs(got.s - (s + s0)).max()) <= 1e-4
+            crossed = max(crossed, t.size)
+    assert crossed > 20  # the groove crosses one of the directions on many scan lines
+
+
+def _trimmed_fit_reference(p, q, h, start, thr_m, dome, rounds=5):
+    """The numpy version the kernel replaced: least squares by np.linalg.solve, the dome's upward curvature
+    clipped through np.linalg.eigh, refit on the points within ``thr_m`` until the inliers settle."""
+    A = np.column_stack([np.ones_like(p), p, q] + ([p * p, p * q, q * q] if dome else []))
+    inl, coef = start, None
+    for _ in range(rounds):
+        if inl.sum() < 2 * A.shape[1]:
+            break
+        G, b = A[inl].T @ A[inl], A[inl].T @ h[inl]
+        c = np.zeros(6)
+        c[:A.shape[1]] = np.linalg.solve(G, b)
+        if dome:
+            w, v = np.linalg.eigh(np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]]))
+            if w.max() > 0:
+                H = (v * np.minimum(w, 0.0)) @ v.T
+                c[3:] = (0.5 * H[0, 0], H[0, 1], 0.5 * H[1, 1])
+                c[:3] = np.linalg.solve(G[:3, :3], b[:3] - G[:3, 3:] @ c[3:])
+        coef = c
+        r = h - A @ c[:A.shape[1]]
+        new = np.abs(r) < thr_m
+        if np.array_equal(new, inl):
+            return coef, inl, r
+        inl = new
+    r = h - A @ coef[:A.shape[1]]
+    return coef, np.abs(r) < thr_m, r
+
+
+@pytest.mark.parametrize(("curv", "dome"), [(0.0, False), (-2.0, True), (0.0, True), (3.0, True)])
+def test_trimmed_fit_equals_the_numpy_reference(curv, dome) -> None:
+    """A top (flat, domed, or a valley the dome may not follow) with a groove over a third of it and noise."""
+    rng = np.random.default_rng(7)
+    p, q = rng.uniform(-0.05, 0.05, 600), rng.uniform(-0.04, 0.04, 600)
+    h = 0.002 + 0.01 * p - 0.02 * q + curv * (p * p + 0.5 * q * q) + rng.normal(0.0, 0.0003, 600)
+    h[np.abs(p - 0.01) < 0.015] -= 0.01
+    start = np.abs(h - 0.002 - 0.01 * p + 0.02 * q) < 0.004
+    ok, coef, inl, r = kernels.trimmed_fit(p, q, h, start, 0.0015, dome, 5)
+    want = _trimmed_fit_reference(p, q, h, start, 0.0015, dome)
+    assert ok
+    assert np.array_equal(inl, want[1])
+    assert float(np.abs(coef - want[0]).max()) <= 1e-9
+    assert float(np.abs(r - want[2]).max()) <= 1e-12
+    if dome and curv > 0:
+        assert coef[3] <= 1e-12 and coef[5] <= 1e-12  # a valley is clipped to no upward curvature
+
+
+def test_fit_grid_equals_the_numpy_gather() -> None:
+    frame, det, _, xn, yn = _scene(0.0, 0.35, 20.0)
+    step, limit = 5, 0.005 / frame.depth_scale_m
+    P_t, smooth = kernels.fit_grid(det.depth, det.aoi_mask, xn, yn, step, frame.depth_scale_m, limit)
+    m = det.aoi_mask[::step, ::step]
+    z = (det.depth[::step, ::step][m].astype(np.float32) * np.float32(frame.depth_scale_m)).astype(np.float64)
+    shape = det.depth.shape
+    xs = np.broadcast_to(xn, shape)[::step, ::step][m]
+    ys = np.broadcast_to(yn, shape)[::step, ::step][m]
+    assert np.array_equal(P_t, np.vstack([xs * z, ys * z, z]))
+    h, w = shape
+    d = det.depth.astype(np.int64)
+    rows, cols = np.arange(0, h, step), np.arange(0, w, step)
+    ok = np.ones(m.shape, bool)
+    for nb in (d[rows][:, np.minimum(cols + 2, w - 1)], d[rows][:, np.maximum(cols - 2, 0)],
+               d[np.minimum(rows + 2, h - 1)][:, cols], d[np.maximum(rows - 2, 0)][:, cols]):
+        ok &= (nb == 0) | (np.abs(nb - d[rows][:, cols]) <= limit)
+    assert np.array_equal(smooth, ok[m])
+    assert 0 < np.count_nonzero(~smooth) < smooth.size  # the outline's depth edges, and not everywhere
+
+
+def _ridge_along_reference(d, si, k, floor_m, deepest_m):
+    """The numpy passes the kernel replaced (``extend_along``'s windows around the predicted curve)."""
+    n_t, n_s = d.shape
+    win = clamp(si[:, None] + np.arange(-k, k + 1)[None, :], 0, n_s - 1)
+    vals = d[np.arange(n_t)[:, None], win]
+    j = vals.argmax(axis=1)
+    peak = vals[np.arange(n_t), j]
+    wts = np.maximum(vals - 0.5 * peak[:, None], 0.0)
+    s_meas = (wts * win).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-12)
+    flat_bottom = peak - vals[:, k] < 0.1 * deepest_m
+    ok = ((si >= 0) & (si < n_s) & (peak >= floor_m) & (peak <= 1.5 * deepest_m)
+          & ((np.abs(j - k) < k) | flat_bottom))
+    return s_meas, ok
+
+
+@pytest.mark.parametrize("width_m", [None, 0.03])
+def test_ridge_along_equals_the_numpy_reference(width_m) -> None:
+    frame, det, surface, xn, yn = _scene(0.0, 0.35, 20.0, width_m)
+    defo = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    maxima = scan_maxima(defo, det.origin_px, "rows", 0.0015, 4)
+    # A straight line through the maxima, run past the box on both sides (clipped windows, off-box lines).
+    a, b = np.polyfit(maxima.t, maxima.s, 1)
+    t = np.arange(defo.shape[0]) + det.origin_px[1]
+    for shift in (0.0, 3.0, 40.0):
+        si = np.rint(a * t + b + shift).astype(np.int64) - det.origin_px[0]
+        pos, ok = kernels.ridge_along(defo, si, 4, 0.0015, 0.01)
+        want_pos, want_ok = _ridge_along_reference(defo, si, 4, 0.0015, 0.01)
+        assert np.array_equal(ok, want_ok)
+        assert float(np.abs(pos - want_pos).max()) <= 1e-4
+        assert 0 < np.count_nonzero(ok) or shift == 40.0
+
+
+def test_a_read_only_frame_needs_no_kernel_compiled_on_it() -> None:
+    """A frame decoded straight from a buffer is read-only; the tracker copies what a kernel reads from it,
+    so the kernels run with the signatures ``warm_up`` prepared and give the same result."""
+    from deftrack.tracker.tracker import track_frame
+
+    kernels.warm_up()
+    frame = render(SceneSpec(groove_angle_deg=20.0, seed=5)).frame
+    want = track_frame(frame, DetectionConfig(), TrackerConfig())
+    before = {k: len(k.signatures) for k in (kernels.white_mask, kernels.deformation_map, kernels.fit_grid)}
+    frame.color_rgb.setflags(write=False)
+    frame.depth.setflags(write=False)
+    got = track_frame(frame, DetectionConfig(), TrackerConfig())
+    assert got.found and np.array_equal(got.line_px, want.line_px)
+    assert {k: len(k.signatures) for k in before} == before
+
+
+@pytest.mark.parametrize("erode_px", [0, 1, 3, 5])
+def test_eroded_convex_aoi_equals_opencv_erode(erode_px) -> None:
+    """Random convex hulls (also touching the box's border), eroded as cv2.erode with an ellipse and a zero
+    border, restricted to valid depth."""
+    from deftrack.tracker.detection import _half_widths, _kernel
+
+    rng = np.random.default_rng(erode_px)
+    for _ in range(40):
+        h, w = int(rng.integers(5, 80)), int(rng.integers(5, 80))
+        pts = np.column_stack([rng.integers(-5, w + 5, 12), rng.integers(-5, h + 5, 12)]).astype(np.int32)
+        filled = np.zeros((h, w), np.uint8)
+        cv2.fillConvexPoly(filled, cv2.convexHull(pts), 1)
+        depth = (rng.random((h, w)) > 0.1).astype(np.uint16) * 500
+        k = _kernel(2 * erode_px + 1)
+        want = filled if k is None else cv2.erode(filled, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        want = want.view(bool) & (depth != 0)
+        got = kernels.eroded_convex_aoi(filled, _half_widths(2 * erode_px + 1), depth)
+        assert np.array_equal(got, want)
