@@ -330,8 +330,31 @@ def run_capture(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Options that take a UR pose vector, either as six words or as one comma-separated word.
+_POSE_OPTIONS = ("--flange-pose", "--tcp-offset")
+
+
+def join_pose_values(argv: list[str]) -> list[str]:
+    """``argv`` with a pose option and its comma-separated value joined (``--flange-pose=-0.4,0.1,...``).
+
+    argparse takes a word such as ``-0.4,0.1,0.5,3.14,0,0`` for an option of its own (only a single
+    number counts as negative), so a pose with a negative x would be refused as a missing value."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        word = argv[i]
+        if word in _POSE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") and "," in argv[i + 1]:
+            out.append(f"{word}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(word)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     # Capture reports each sample as it goes, so INFO is shown by default.
+    argv = join_pose_values(list(sys.argv[1:] if argv is None else argv))
     args = parse_args(_parser(), argv, default_verbosity=1)
     commands = {"solve": run_solve, "check": run_check, "capture": run_capture, "verify": run_verify}
     return run_cli(PROG, lambda: commands[args.command](apply_config(args)))

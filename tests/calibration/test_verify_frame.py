@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from calibration.calib_file import HandEyeCalibration, save_calibration
-from calibration.cli import main
+from calibration.cli import _parser, join_pose_values, main
+from calibration.frame_input import parse_pose
 from calibration.model import CONSTANT_NAME
 from calibration.readme_pictures import wrong_by
 from calibration.sim_camera import SimCamera
@@ -157,3 +158,17 @@ def test_the_live_camera_without_a_device_is_the_sources_one_line_error(tmp_path
     # The pose read from the robot instead (the simulated arm here): the camera is still the one missing.
     _one_line_exit_2(["verify", "--calibration", calib, "--camera", "realsense", "--robot", "sim",
                       "--out", str(tmp_path / "png")], capsys, "no RealSense camera attached")
+
+
+def test_a_pose_with_a_negative_first_number_in_the_comma_form_is_read() -> None:
+    argv = ["verify", "--calibration", "c.yaml", "--recording", "r.db3", "--flange-pose",
+            "-0.4,0.1,0.5,3.14,0,0", "--tcp-offset", "-0.01,0,0.2,0,0,0", "--out", "o"]
+    args = _parser().parse_args(join_pose_values(argv))
+    T = parse_pose(args.flange_pose)
+    T_tcp = parse_pose(args.frame_tcp_offset, "--tcp-offset")
+    assert np.allclose(matrix_to_pose_vector(T), [-0.4, 0.1, 0.5, 3.14, 0, 0], atol=1e-12)
+    assert np.allclose(T_tcp[:3, 3], [-0.01, 0.0, 0.2], atol=1e-12)
+    # Six words, the first negative, are read as before.
+    args = _parser().parse_args(join_pose_values(["verify", "--calibration", "c.yaml", "--flange-pose", "-0.4",
+                                                  "0.1", "0.5", "3.14", "0", "0"]))
+    assert np.allclose(matrix_to_pose_vector(parse_pose(args.flange_pose)), [-0.4, 0.1, 0.5, 3.14, 0, 0])
