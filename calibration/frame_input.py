@@ -82,4 +82,8 @@ def flange_pose_from_robot(config: RobotConfig) -> np.ndarray:
     """(4, 4) T_base_flange now, as the robot's backend reads it (the TCP pose the controller reports, taken
     back to the flange by the configured TCP offset, which the backend sets when it connects)."""
     with make_robot(config) as robot:
+        # A pose read while the arm moves belongs to no one frame of the camera.
+        if robot.state().moving:
+            raise CalibrationError(f"robot {config.backend}: the arm is moving; verify on a frame taken with the "
+                                   "arm at rest")
         return robot.get_tcp_pose() @ invert(config.T_flange_tcp)

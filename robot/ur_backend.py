@@ -103,6 +103,9 @@ UPLOAD_WATCHDOG_HZ = 1.0
 RECONNECT_TIMEOUT_S = 5.0
 #: How long a busy check or a reconnect waits for the receive interface's first data (s).
 FIRST_DATA_TIMEOUT_S = 1.0
+#: How far the receive connection's data may trail the control connection's (s): data stamped this much
+#: later than the newest package when a command returned were computed after the command took effect.
+RECEIVE_LAG_S = 0.01
 
 
 # ---- readiness checks with plain sockets ------------------------------------------------------------------
@@ -481,10 +484,23 @@ class URRobot(Robot):
     def set_tcp(self, T_flange_tcp: np.ndarray) -> None:
         T = check_transform(T_flange_tcp, "T_flange_tcp")
         with self._lock:
-            control, _ = self._require()
+            control, receive = self._require()
             if not control.setTcp([float(v) for v in matrix_to_pose_vector(T)]):
                 raise RobotError(f"robot at {self.config.host} refused setTcp (control script not running)")
             self._T_flange_tcp = T
+            after_s = receive.getTimestamp() + RECEIVE_LAG_S
+        # The receive connection may still hold a package from before the new offset: a TCP pose read next
+        # (a flange pose taken back from it, a start pose) must be one computed with the new TCP.
+        deadline = time.monotonic() + FIRST_DATA_TIMEOUT_S
+        while True:
+            with self._lock:
+                _, receive = self._require()
+                if receive.getTimestamp() >= after_s:
+                    return
+            if time.monotonic() > deadline:
+                raise RobotError(f"robot at {self.config.host}: no RTDE data within {FIRST_DATA_TIMEOUT_S:g} s "
+                                 "after setTcp")
+            time.sleep(WATCH_PERIOD_S)
 
     def stop(self) -> None:
         """stopL now. During :meth:`move_path` the moving thread issues it (the client is not thread safe)."""

@@ -121,9 +121,7 @@ def test_set_tcp_changes_the_reported_and_moved_point(emulator, ready):
         ready.set_tcp(T_flange_tcp_new)
         assert any(c["name"] == "set_tcp" for c in emulator.commands())
         expected = T_base_flange @ T_flange_tcp_new
-        deadline = time.monotonic() + 1.0
-        while not np.allclose(ready.get_tcp_pose(), expected, atol=1e-6) and time.monotonic() < deadline:
-            time.sleep(0.005)
+        # The first pose read after set_tcp returns is already the new TCP's.
         assert np.allclose(ready.get_tcp_pose(), expected, atol=1e-6)
         # A move now places the new TCP on the target.
         target = expected.copy()
