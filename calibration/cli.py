@@ -47,7 +47,7 @@ from calibration.frame_input import flange_pose_from_robot, live_frame, parse_po
 from calibration.hover import board_point_in_base, print_hover, run_hover
 from calibration.solve import ALL_METHODS, SolveOptions, report_to_calibration, solve_dataset
 from calibration.verify import VerifyReport, print_verify_table, verify_calibration, verify_frame
-from deftrack.core.cli import EXIT_FAILED, EXIT_OK, add_common_options, parse_args, run_cli
+from deftrack.core.cli import EXIT_FAILED, EXIT_OK, add_common_options, join_pose_values, parse_args, run_cli
 from deftrack.core.errors import ConfigError
 from deftrack.core.runs import default_runs_dir, new_record_path, writable_runs_dir
 from robot.config import UR_MODELS
@@ -328,28 +328,6 @@ def run_capture(args: argparse.Namespace) -> int:
     print(f"captured {result.stored} samples into {args.out} ({result.dropped} views dropped, "
           f"{result.skipped} poses skipped as unreachable)")
     return 0
-
-
-#: Options that take a UR pose vector, either as six words or as one comma-separated word.
-_POSE_OPTIONS = ("--flange-pose", "--tcp-offset")
-
-
-def join_pose_values(argv: list[str]) -> list[str]:
-    """``argv`` with a pose option and its comma-separated value joined (``--flange-pose=-0.4,0.1,...``).
-
-    argparse takes a word such as ``-0.4,0.1,0.5,3.14,0,0`` for an option of its own (only a single
-    number counts as negative), so a pose with a negative x would be refused as a missing value."""
-    out: list[str] = []
-    i = 0
-    while i < len(argv):
-        word = argv[i]
-        if word in _POSE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") and "," in argv[i + 1]:
-            out.append(f"{word}={argv[i + 1]}")
-            i += 2
-            continue
-        out.append(word)
-        i += 1
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,6 +25,7 @@ from deftrack.core.cli import (
     EXIT_FAILED,
     EXIT_OK,
     add_common_options,
+    join_pose_values,
     parse_args,
     run_cli,
 )
@@ -212,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["show"]:
         return show_main(argv[1:])
-    args = parse_args(build_parser(), argv)
+    args = parse_args(build_parser(), join_pose_values(argv))
 
     def body() -> int:
         config = load_config(args.config)

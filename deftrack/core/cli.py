@@ -40,6 +40,28 @@ def add_common_options(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
     return parser
 
 
+#: The command-line options (of every tool) that take a UR pose vector as one comma-separated word.
+POSE_OPTIONS = ("--flange-pose", "--tcp-offset", "--capture-flange-pose")
+
+
+def join_pose_values(argv: Sequence[str], options: Sequence[str] = POSE_OPTIONS) -> list[str]:
+    """``argv`` with a pose option and its comma-separated value joined (``--flange-pose=-0.4,0.1,...``).
+
+    argparse takes a word such as ``-0.4,0.1,0.5,3.14,0,0`` for an option of its own (only a single
+    number counts as negative), so a pose with a negative x would be refused as a missing value."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        word = argv[i]
+        if word in options and i + 1 < len(argv) and argv[i + 1].startswith("-") and "," in argv[i + 1]:
+            out.append(f"{word}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(word)
+        i += 1
+    return out
+
+
 def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None,
                default_verbosity: int = 0) -> argparse.Namespace:
     """Parse ``argv`` with ``parser`` (which has :func:`add_common_options`) and set up logging.

@@ -12,8 +12,9 @@ import time
 import numpy as np
 import pytest
 
-from deftrack.cli.guide import main
+from deftrack.cli.guide import build_parser, main
 from deftrack.config import Config
+from deftrack.core.cli import join_pose_values
 from deftrack.core.errors import DeftrackError
 from deftrack.core.transforms import invert
 from deftrack.guide import run_guide
@@ -415,3 +416,9 @@ def test_eye_in_hand_recording_with_its_capture_flange_pose(make_recording, make
     code, out, err = run_cli([rec, "--calibration", calib, "--capture-flange-pose", "1,2,3",
                               "--runs-dir", tmp_path], capsys)
     assert code == 2 and "--capture-flange-pose: expected 6 comma-separated numbers" in err
+
+
+def test_a_capture_flange_pose_with_a_negative_first_number_is_read() -> None:
+    args = build_parser().parse_args(join_pose_values(["rec.db3", "--calibration", "c.yaml",
+                                                       "--capture-flange-pose", "-0.4,0.1,0.5,3.14,0,0"]))
+    assert args.capture_flange_pose == "-0.4,0.1,0.5,3.14,0,0"
