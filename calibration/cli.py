@@ -43,11 +43,19 @@ from calibration.capture import capture_from_cli
 from calibration.check import check_calibration
 from calibration.config import load_calibration_settings, load_motion_settings
 from calibration.dataset import load_dataset
-from calibration.frame_input import flange_pose_from_robot, live_frame, parse_pose, recording_frame
+from calibration.frame_input import flange_pose_from_robot, live_frame, recording_frame
 from calibration.hover import board_point_in_base, print_hover, run_hover
 from calibration.solve import ALL_METHODS, SolveOptions, report_to_calibration, solve_dataset
 from calibration.verify import VerifyReport, print_verify_table, verify_calibration, verify_frame
-from deftrack.core.cli import EXIT_FAILED, EXIT_OK, add_common_options, join_pose_values, parse_args, run_cli
+from deftrack.core.cli import (
+    EXIT_FAILED,
+    EXIT_OK,
+    add_common_options,
+    join_pose_values,
+    parse_args,
+    parse_pose,
+    run_cli,
+)
 from deftrack.core.errors import ConfigError
 from deftrack.core.runs import default_runs_dir, new_record_path, writable_runs_dir
 from robot.config import UR_MODELS

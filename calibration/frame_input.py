@@ -9,7 +9,6 @@ with the frame. The flange pose is given (a UR pose vector) or read from the rob
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +18,7 @@ import numpy as np
 from calibration.realsense_camera import RealSenseCalibrationCamera
 from deftrack.core.errors import CalibrationError
 from deftrack.core.frames import Intrinsics
-from deftrack.core.transforms import invert, pose_vector_to_matrix
+from deftrack.core.transforms import invert
 from deftrack.sources.config import CameraConfig, SourceConfig
 from deftrack.sources.factory import open_source
 from robot.config import RobotConfig
@@ -41,20 +40,6 @@ class _Settings:
 
     camera: CameraConfig
     source: SourceConfig
-
-
-def parse_pose(values: str | Sequence[str] | None, option: str = "--flange-pose") -> np.ndarray:
-    """(4, 4) T_base_flange of a UR pose vector x, y, z (m), rx, ry, rz (rad), written ``x,y,z,rx,ry,rz``
-    or as six separate numbers; anything else is one :class:`CalibrationError` line naming ``option``."""
-    text = values if isinstance(values, str) else " ".join(values or [])
-    parts = [p for p in text.replace(",", " ").split() if p]
-    try:
-        numbers = [float(p) for p in parts]
-    except ValueError:
-        numbers = []
-    if len(numbers) != 6 or not all(np.isfinite(numbers)):
-        raise CalibrationError(f"{option}: expected 6 numbers x,y,z,rx,ry,rz (m, rad, robot base frame), got {text!r}")
-    return pose_vector_to_matrix(np.asarray(numbers))
 
 
 def recording_frame(path: str | Path, index: int = 0) -> Frame:

@@ -27,6 +27,7 @@ from deftrack.core.cli import (
     add_common_options,
     join_pose_values,
     parse_args,
+    parse_pose,
     run_cli,
 )
 from deftrack.core.demo_data import DEMO_CALIBRATION
@@ -235,14 +236,7 @@ def main(argv: list[str] | None = None) -> int:
             raise DeftrackError("--execute without a terminal to confirm on: add --yes to move without asking")
         T_base_flange_capture = None
         if args.capture_flange_pose:
-            try:
-                values = [float(v) for v in args.capture_flange_pose.split(",")]
-            except ValueError:
-                values = []
-            if len(values) != 6 or not all(np.isfinite(values)):
-                raise DeftrackError(f"--capture-flange-pose: expected 6 comma-separated numbers x,y,z,rx,ry,rz, "
-                                    f"got {args.capture_flange_pose!r}")
-            T_base_flange_capture = pose_vector_to_matrix(values)
+            T_base_flange_capture = parse_pose(args.capture_flange_pose, "--capture-flange-pose")
 
         printed_plan = False
 

@@ -8,8 +8,11 @@ import logging
 import sys
 from collections.abc import Callable, Sequence
 
+import numpy as np
+
 from deftrack.core.errors import DeftrackError
 from deftrack.core.interrupts import restore_interrupts
+from deftrack.core.transforms import pose_vector_to_matrix
 
 #: Exit codes: 0 done, 1 ran but the outcome is negative (checks failed, stopped, nothing found),
 #: 2 bad input or set-up, 130 interrupted (Ctrl-C).
@@ -60,6 +63,21 @@ def join_pose_values(argv: Sequence[str], options: Sequence[str] = POSE_OPTIONS)
         out.append(word)
         i += 1
     return out
+
+
+def parse_pose(values: str | Sequence[str] | None, option: str = "--flange-pose") -> np.ndarray:
+    """(4, 4) transform of a UR pose vector x, y, z (m), rx, ry, rz (rad) given to ``option``, written
+    ``x,y,z,rx,ry,rz`` or as six separate words; anything else is one :class:`DeftrackError` line naming
+    ``option``."""
+    text = values if isinstance(values, str) else " ".join(values or [])
+    parts = [p for p in text.replace(",", " ").split() if p]
+    try:
+        numbers = [float(p) for p in parts]
+    except ValueError:
+        numbers = []
+    if len(numbers) != 6 or not all(np.isfinite(numbers)):
+        raise DeftrackError(f"{option}: expected 6 numbers x,y,z,rx,ry,rz (m, rad, robot base frame), got {text!r}")
+    return pose_vector_to_matrix(np.asarray(numbers))
 
 
 def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None,

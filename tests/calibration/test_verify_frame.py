@@ -13,11 +13,11 @@ import pytest
 
 from calibration.calib_file import HandEyeCalibration, save_calibration
 from calibration.cli import _parser, join_pose_values, main
-from calibration.frame_input import parse_pose
 from calibration.model import CONSTANT_NAME
 from calibration.readme_pictures import wrong_by
 from calibration.sim_camera import SimCamera
 from calibration.synthetic import default_board, default_cell, default_intrinsics, random_views
+from deftrack.core.cli import parse_pose
 from deftrack.core.frames import RGBDFrame
 from deftrack.core.transforms import matrix_to_pose_vector
 from deftrack.sources.realsense_live import attached_serials

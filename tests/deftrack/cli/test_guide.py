@@ -415,7 +415,7 @@ def test_eye_in_hand_recording_with_its_capture_flange_pose(make_recording, make
     assert "eye_in_hand calibration on a recording needs --capture-flange-pose" in err
     code, out, err = run_cli([rec, "--calibration", calib, "--capture-flange-pose", "1,2,3",
                               "--runs-dir", tmp_path], capsys)
-    assert code == 2 and "--capture-flange-pose: expected 6 comma-separated numbers" in err
+    assert code == 2 and "--capture-flange-pose: expected 6 numbers x,y,z,rx,ry,rz" in err
 
 
 def test_a_capture_flange_pose_with_a_negative_first_number_is_read() -> None:
