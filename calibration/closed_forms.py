@@ -15,7 +15,6 @@ target-to-camera (T_camera_board); the result is camera-to-gripper, X of :mod:`c
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from calibration.model import invert_many
 
@@ -44,6 +43,19 @@ def _quat_wxyz(R: np.ndarray) -> np.ndarray:
         ]
     q = np.stack([np.select(cases, [c[k] for c in per_case[:3]], per_case[3][k]) for k in range(4)], axis=1)
     return q * np.where(q[:, :1] < 0, -1.0, 1.0)
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    """(P, 3) rotation vectors of rotations (P, 3, 3), angle in [0, pi], by their quaternions (w >= 0):
+    angle 2 atan2(|v|, w) along v, as ``cv2.Rodrigues`` gives them to rounding (computed here for every
+    pair at once; scipy's ``Rotation`` would do the same, at half a second of import on the solve's path)."""
+    q = _quat_wxyz(R)
+    w, v = q[:, 0], q[:, 1:]
+    n = np.sqrt(np.sum(v * v, axis=1))
+    small = n < 1e-12
+    # 2 atan2(n, w) / n tends to 2 / w as the angle goes to zero.
+    scale = np.where(small, 2.0 / np.where(small, w, 1.0), 2.0 * np.arctan2(n, w) / np.where(small, 1.0, n))
+    return v * scale[:, None]
 
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -115,8 +127,7 @@ class PairTerms:
 
     def park(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if "park" not in self._cache:
-            a = Rotation.from_matrix(self.Rg).as_rotvec()
-            b = Rotation.from_matrix(self.Rc).as_rotvec()
+            a, b = _rotvec(self.Rg), _rotvec(self.Rc)
             self._cache["park"] = b[:, :, None] * a[:, None, :]
         M = self._cache["park"][pairs].sum(axis=1)
         # R = (M^T M)^(-1/2) M^T; motion about one axis only leaves M^T M singular, and R NaN (as OpenCV's).
