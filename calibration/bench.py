@@ -82,6 +82,7 @@ def run(setups: tuple[str, ...], seeds: int, samples: int, noise_sigma: float, r
 #: given, is the number of threads (``SolveOptions.workers``, which older trees do not have).
 _TIMED_SOLVE = """
 import json, sys, time
+t_start = time.perf_counter()
 import numpy as np
 import calibration.solve as solve_module
 from calibration.dataset import load_dataset
@@ -105,8 +106,8 @@ options = SolveOptions() if len(sys.argv) < 4 else SolveOptions(workers=int(sys.
 report = solve_dataset(dataset, options)
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 dt, dr = transform_error(report.X, np.array(json.loads(sys.argv[2])))
-print(json.dumps({"wall_s": wall, "cpu_s": cpu, "method": report.method, "error_mm": dt * 1000.0, "error_deg": dr,
-                  "loo_px": report.best.loo_rms_px, **phases,
+print(json.dumps({"wall_s": wall, "cpu_s": cpu, "import_s": t0 - t_start, "method": report.method,
+                  "error_mm": dt * 1000.0, "error_deg": dr, "loo_px": report.best.loo_rms_px, **phases,
                   "loo_all": {k: m.loo_rms_px for k, m in report.methods.items()}}))
 """
 
@@ -140,10 +141,13 @@ def speed(trees: dict[str, Path], repeats: int, samples: int) -> dict:
                     subprocess.run([sys.executable, "-c", _TIMED_SOLVE, *argv], env=env, check=True,
                                    capture_output=True, text=True, timeout=600, cwd=tmp)
                 # Run from the data folder: "python -c" puts the working folder first on the path.
+                t_process = time.perf_counter()
                 run = subprocess.run([sys.executable, "-c", _TIMED_SOLVE, *argv], env=env, check=True,
                                      capture_output=True, text=True, timeout=600, cwd=tmp)
-                out.setdefault((label, threads, workers, cache), []).append(
-                    json.loads(run.stdout.strip().splitlines()[-1]))
+                result = json.loads(run.stdout.strip().splitlines()[-1])
+                # The whole process as a user's command pays it: interpreter start, imports, solve, exit.
+                result["process_s"] = time.perf_counter() - t_process
+                out.setdefault((label, threads, workers, cache), []).append(result)
     return out
 
 
@@ -154,15 +158,21 @@ def print_speed(res: dict, samples: int, load_before: tuple, load_after: tuple) 
     print(f"load average (1, 5, 15 min) before {', '.join(f'{v:.2f}' for v in load_before)}, after "
           f"{', '.join(f'{v:.2f}' for v in load_after)}")
     print(f"{'code':<10}{'blas':>8}{'threads':>8}{'cache':>6}{'wall_s':>8}{'cpu_s':>7}{'min_wall':>9}{'detect_s':>9}"
-          f"{'loo_s':>7}{'chosen':>10}{'loo_px':>8}{'err_mm':>8}{'err_deg':>8}")
+          f"{'loo_s':>7}{'import_s':>9}{'process_s':>10}{'chosen':>10}{'loo_px':>8}{'err_mm':>8}{'err_deg':>8}")
     for (label, threads, workers, cache), runs in res.items():
-        med = {k: float(np.median([r[k] for r in runs])) for k in ("wall_s", "cpu_s", "detect_s", "loo_s", "loo_px",
-                                                                    "error_mm", "error_deg")}
+        med = {k: float(np.median([r.get(k, np.nan) for r in runs]))
+               for k in ("wall_s", "cpu_s", "detect_s", "loo_s", "import_s", "process_s", "loo_px", "error_mm",
+                         "error_deg")}
         print(f"{label:<10}{threads:>8}{workers:>8}{cache:>6}{med['wall_s']:>8.2f}{med['cpu_s']:>7.2f}"
               f"{min(r['wall_s'] for r in runs):>9.2f}{med['detect_s']:>9.2f}{med['loo_s']:>7.2f}"
+              f"{med['import_s']:>9.2f}{med['process_s']:>10.2f}"
               f"{runs[-1]['method']:>10}{med['loo_px']:>8.3f}{med['error_mm']:>8.3f}{med['error_deg']:>8.4f}")
-    print("detect_s: reading and detecting the images; loo_s: the leave-one-out folds (wall, medians); the rest "
-          "of wall_s is reading the set, the solves on all images and the checks")
+    print("wall_s, cpu_s: reading the set and solving (the solve's own figure, imports not counted); detect_s: "
+          "reading and detecting the images; loo_s: the leave-one-out folds; the rest of wall_s is the solves on "
+          "all images and the checks; import_s: importing numpy, OpenCV and the solve's modules; process_s: the "
+          "whole fresh process as a command pays it (interpreter start, imports, solve, exit). Wall times, "
+          "medians. cache: cold = an empty detection cache every run (every image detected), warm = every "
+          "image's detection already cached by an earlier run")
     firsts = {key[0]: runs[0] for key, runs in res.items()}
     if "baseline" in firsts and "loo_all" in firsts["baseline"]:
         this, base = firsts["this"]["loo_all"], firsts["baseline"]["loo_all"]

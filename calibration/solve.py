@@ -43,12 +43,17 @@ from calibration.solvers import (
     REFINED,
     REFINED_PX,
     ROBOT_WORLD_METHODS,
+    FoldStart,
     NoiseModel,
     Observation,
     Projector,
     expected_rms_px,
+    held_out_start,
     pixel_sigma_from_pnp,
+    pixels_start,
+    refine_held_out,
     refine_pixels,
+    refine_pixels_held_out,
     refine_with_noise,
     solve_hand_eye_subsets,
     solve_opencv,
@@ -302,22 +307,23 @@ class _Context:
     noise: NoiseModel
     #: The corner noise the pixel refinement fitted (a leave-one-out fold starts from it).
     pixel_sigma_px: float | None = None
+    #: Per refinement, what its leave-one-out folds share (:class:`calibration.solvers.FoldStart`); a
+    #: refinement without one has every fold fail.
+    fold_starts: dict[str, FoldStart] = field(default_factory=dict)
 
 
-def _solve_method(name: str, obs: list[Observation], ctx: _Context,
-                  start: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _solve_fold(name: str, obs: list[Observation], i: int, ctx: _Context) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of method ``name`` on ``obs`` without image i. A refinement starts from its full solution (the
+    joint refinement keeps the noise model the full solve fitted, a property of the robot and camera, not of
+    one image: its fold is one weighted solve; the pixel refinement starts from the corner noise it fitted)."""
     if name in REFINEMENTS:
+        start = ctx.fold_starts.get(name)
         if start is None:
-            raise CalibrationError(f"{name}: no closed-form solution to start from")
+            raise CalibrationError(f"{name}: the noise model became singular (degenerate views)")
         if name == REFINED:
-            # The fold keeps the noise model the full solve fitted (a property of the robot and camera,
-            # not of one image), so it is one weighted solve from the full solution.
-            X, Y, _ = refine_with_noise(obs, start[0], start[1], ctx.project, ctx.noise, ctx.setup,
-                                        adapt_robot_noise=False)
-            return X, Y
-        X, Y, _ = refine_pixels(obs, start[0], start[1], ctx.project, sigma_px=ctx.pixel_sigma_px)
-        return X, Y
-    return solve_opencv(name, obs)
+            return refine_held_out(obs, i, ctx.noise, ctx.setup, ctx.project, start)
+        return refine_pixels_held_out(obs, i, ctx.project, start)
+    return solve_opencv(name, obs[:i] + obs[i + 1:])
 
 
 def _evaluate(name: str, X: np.ndarray, Y: np.ndarray, obs: list[Observation], project: Projector) -> MethodResult:
@@ -335,7 +341,7 @@ def _fold_rms_px(result: MethodResult, obs: list[Observation], i: int | None, ct
         return [None if isinstance(f, CalibrationError) else float(per_sample_rms_px(*f, [obs[k]], ctx.project)[0])
                 for k, f in enumerate(folds)]
     try:
-        X, Y = _solve_method(result.name, obs[:i] + obs[i + 1:], ctx, (result.X, result.Y))
+        X, Y = _solve_fold(result.name, obs, i, ctx)
     except CalibrationError:
         return None
     return float(per_sample_rms_px(X, Y, [obs[i]], ctx.project)[0])
@@ -358,6 +364,15 @@ def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Ob
     if len(obs) <= MIN_SAMPLES:
         return
     ctx = _context(setup, obs, project, options, results)
+    for name in REFINEMENTS:
+        r = results.get(name)
+        if r is None or r.error or (name == REFINED_PX and ctx.pixel_sigma_px is None):
+            continue  # (a pixel refinement that ran has fitted its corner noise)
+        try:
+            ctx.fold_starts[name] = (held_out_start(obs, r.X, r.Y, project, ctx.noise, setup) if name == REFINED
+                                     else pixels_start(obs, r.X, r.Y, project, ctx.pixel_sigma_px))
+        except np.linalg.LinAlgError:
+            pass  # its folds fail, as each fold's own whitening would
     todo = [r for r in results.values() if not r.error]
     n = len(obs)
     # Every (method, fold) is independent: all of them side by side; a pairwise closed form is one job for

@@ -255,6 +255,57 @@ def refine_with_noise(obs: list[Observation], X0: np.ndarray, Y0: np.ndarray, pr
     return X, Y, fitted_model
 
 
+@dataclass
+class FoldStart:
+    """What the leave-one-out folds of one refinement share, all started from its full solution (X, Y): the
+    whitening of every image there, and the whitened residuals (M, 2) and their derivative (M, 2, 12)
+    there. Each image's are its own, so a fold's are these less one image's (:meth:`fold`), computed once
+    for all folds instead of once in each."""
+
+    views: Views
+    X: np.ndarray
+    Y: np.ndarray
+    whitening: Whitening
+    r: np.ndarray
+    J: np.ndarray
+
+    @classmethod
+    def at(cls, obs: list[Observation], X: np.ndarray, Y: np.ndarray, project: Projector, sig_px: float,
+           robot_var: np.ndarray, setup: str) -> FoldStart:
+        views = Views.of(obs)
+        whiten = _whitener(views, X, Y, project, sig_px, robot_var, setup, all_images=True)
+        r = whiten(predict_px(views, X, Y, project) - views.points_px)
+        return cls(views, X, Y, whiten, r, whiten(_residual_jacobian(views, X, Y, project)[1]))
+
+    def fold(self, i: int, views: Views) -> tuple[Whitening, tuple[np.ndarray, np.ndarray]]:
+        """The whitening of ``views`` (these less image ``i``) and their (2 M', ) residuals and (2 M', 12)
+        derivative at (X, Y), as :func:`_refine_once` starts from them."""
+        keep = self.views.index != i
+        return self.whitening.without(i, views), (self.r[keep].ravel(), self.J[keep].reshape(-1, 12))
+
+
+def held_out_start(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project: Projector,
+                   noise: NoiseModel, setup: str) -> FoldStart:
+    """The start :func:`refine_held_out` takes its folds' from, at the joint refinement's full solution."""
+    return FoldStart.at(obs, X, Y, project, max(noise.pixel_sigma_px, 1e-3), _robot_var(noise), setup)
+
+
+def refine_held_out(obs: list[Observation], i: int, noise: NoiseModel, setup: str, project: Projector,
+                    start: FoldStart) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of ``refine_with_noise(obs without image i, start.X, start.Y, project, noise, setup,
+    adapt_robot_noise=False)``: one weighted solve with the noise model kept, as a leave-one-out fold
+    started from the full solution runs it; ``start`` is :func:`held_out_start`. Raises
+    :class:`CalibrationError` as that does."""
+    views = Views.of(obs[:i] + obs[i + 1:])
+    try:
+        whiten, first = start.fold(i, views)
+        X, Y, _ = _refine_once(views, start.X, start.Y, project, max(noise.pixel_sigma_px, 1e-3), _robot_var(noise),
+                               setup, "huber", 3.0, whiten, first)
+    except np.linalg.LinAlgError:
+        raise CalibrationError(f"{REFINED}: the noise model became singular (degenerate views)") from None
+    return X, Y
+
+
 #: Robot pose variance that stands for "exact" (rad^2, m^2): far below anything an image can show.
 _EXACT_VAR = np.full(6, 1e-20)
 
@@ -273,10 +324,35 @@ def refine_pixels(obs: list[Observation], X0: np.ndarray, Y0: np.ndarray, projec
     (refitted until it settles, starting from ``sigma_px`` when given), so a few corners far off cannot
     pull the solution while the rest count fully, however large the robot's own error makes them."""
     views = Views.of(obs)
+    sig = sigma_px or robust_sigma_px(predict_px(views, X0, Y0, project) - views.points_px)
+    return _refine_pixels(views, X0, Y0, project, f_scale, sig)
+
+
+def pixels_start(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project: Projector,
+                 sigma_px: float) -> FoldStart:
+    """The start :func:`refine_pixels_held_out` takes its folds' from, at the pixel refinement's full
+    solution and the corner noise it fitted."""
+    return FoldStart.at(obs, X, Y, project, sigma_px, _EXACT_VAR, "eye_to_hand")
+
+
+def refine_pixels_held_out(obs: list[Observation], i: int, project: Projector, start: FoldStart,
+                           f_scale: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of ``refine_pixels(obs without image i, start.X, start.Y, project, f_scale, sigma_px)`` (a
+    leave-one-out fold started from the full solution and its fitted corner noise); ``start`` is
+    :func:`pixels_start`."""
+    views = Views.of(obs[:i] + obs[i + 1:])
+    whiten, first = start.fold(i, views)
+    X, Y, _ = _refine_pixels(views, start.X, start.Y, project, f_scale, whiten.sig_px, first)
+    return X, Y
+
+
+def _refine_pixels(views: Views, X0: np.ndarray, Y0: np.ndarray, project: Projector, f_scale: float, sig: float,
+                   first: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`refine_pixels` from corner noise ``sig``; ``first`` as :func:`_refine_once` takes it."""
     X, Y = X0, Y0
-    sig = sigma_px or robust_sigma_px(predict_px(views, X, Y, project) - views.points_px)
     for _ in range(4):
-        X, Y, _ = _refine_once(views, X, Y, project, sig, _EXACT_VAR, "eye_to_hand", "huber", f_scale)
+        X, Y, _ = _refine_once(views, X, Y, project, sig, _EXACT_VAR, "eye_to_hand", "huber", f_scale, first=first)
+        first = None  # only the first round starts at (X0, Y0)
         fitted = robust_sigma_px(predict_px(views, X, Y, project) - views.points_px)
         done = abs(fitted / sig - 1.0) < 0.05
         sig = fitted
@@ -359,15 +435,31 @@ def _residual_jacobian(views: Views, X: np.ndarray, Y: np.ndarray, project: Proj
     """((M, 2) predicted corners, (M, 2, 12) their derivative by the perturbation p of
     X exp(p[:6]), Y exp(p[6:]) at p = 0 (rotation vector then translation, each in its own frame)."""
     T = invert(X) @ views.G @ Y
-    R = T[views.index, :3, :3]
-    p_camera = np.einsum("mij,mj->mi", R, views.points_board_m) + T[views.index, :3, 3]
+    # Gathered from contiguous copies: indexing the (n, 4, 4) stack and slicing it in one go costs more.
+    R = np.ascontiguousarray(T[:, :3, :3])[views.index]
+    p_camera = np.einsum("mij,mj->mi", R, views.points_board_m) + np.ascontiguousarray(T[:, :3, 3])[views.index]
     px, dpx = project.from_camera(p_camera, jacobian=True)
     # inv(X exp(dx)) = exp(-dx) inv(X): a point p moves by -(w x p + v) = skew(p) w - v.
     # Y exp(dy): the board point P moves by R (w x P + v) = -R skew(P) w + R v.
-    # (A row a times skew(b) is cross(a, b).)
+    # (A row a times skew(b) is cross(a, b); written column by column into the result, the same products
+    # and differences as :func:`_cross`, without its stacking and the concatenation.)
     dpx_R = dpx @ R
-    P = views.points_board_m[:, None, :]
-    return px, np.concatenate([_cross(dpx, p_camera[:, None, :]), -dpx, -_cross(dpx_R, P), dpx_R], axis=2)
+    J = np.empty((len(px), 2, 12))
+    a0, a1, a2 = dpx[:, :, 0], dpx[:, :, 1], dpx[:, :, 2]
+    b0, b1, b2 = p_camera[:, None, 0], p_camera[:, None, 1], p_camera[:, None, 2]
+    J[:, :, 0] = a1 * b2 - a2 * b1
+    J[:, :, 1] = a2 * b0 - a0 * b2
+    J[:, :, 2] = a0 * b1 - a1 * b0
+    np.negative(dpx, out=J[:, :, 3:6])
+    a0, a1, a2 = dpx_R[:, :, 0], dpx_R[:, :, 1], dpx_R[:, :, 2]
+    P = views.points_board_m
+    b0, b1, b2 = P[:, None, 0], P[:, None, 1], P[:, None, 2]
+    # -cross(dpx_R, P): the differences taken the other way round, which is exactly their negation.
+    J[:, :, 6] = a2 * b1 - a1 * b2
+    J[:, :, 7] = a0 * b2 - a2 * b0
+    J[:, :, 8] = a1 * b0 - a0 * b1
+    J[:, :, 9:12] = dpx_R
+    return px, J
 
 
 def _robot_var(noise: NoiseModel) -> np.ndarray:
@@ -377,7 +469,7 @@ def _robot_var(noise: NoiseModel) -> np.ndarray:
 
 
 @dataclass
-class _Whitener:
+class Whitening:
     """Per image the symmetric inverse square root of the corner covariance ``s^2 I + U U^T`` (U = J S^1/2,
     rank 6), applied without forming it: W r = r / s - U M U^T r with the 6 x 6 M from the eigen-decomposition
     of U^T U (if U^T U = V diag(d^2) V^T, M = V diag(1 / (s q (q + s))) V^T with q = sqrt(s^2 + d^2)).
@@ -389,6 +481,8 @@ class _Whitener:
     U: np.ndarray | None
     M: np.ndarray | None
     sig_px: float
+    #: (n,) bool per image: its corners and their motion are finite (None: the robot taken as exact).
+    finite: np.ndarray | None = None
 
     def __call__(self, r: np.ndarray) -> np.ndarray:
         """(M, 2) or (M, 2, k) whitened residuals (or residual derivatives) of pixel ones of that shape."""
@@ -398,20 +492,37 @@ class _Whitener:
         correction = self.U @ (self.M @ (np.swapaxes(self.U, 1, 2) @ R))
         return r / self.sig_px - self.views.unpadded(correction, r.shape)
 
+    def without(self, i: int, views: Views) -> Whitening:
+        """The whitening of ``views``, which are these views less image ``i`` (a leave-one-out fold): each
+        image's block is its own, so the fold's are these, computed once for every fold. Raises
+        ``LinAlgError`` as :func:`_whitener` on the fold's views would (an image whose corners projected to NaN)."""
+        if self.U is None:
+            return Whitening(views, None, None, self.sig_px)
+        keep = np.arange(len(self.views.G)) != i
+        if not np.all(self.finite[keep]):
+            raise np.linalg.LinAlgError("corners projected to NaN")
+        # Rows past an image's own corners are zeros in the padded layout: the fold's may be fewer.
+        return Whitening(views, self.U[keep, :2 * views.n_max], self.M[keep], self.sig_px,
+                         self.finite[keep])
+
 
 def _whitener(views: Views, X: np.ndarray, Y: np.ndarray, project: Projector, sig_px: float,
-              robot_var: np.ndarray, setup: str) -> _Whitener:
-    """The whitening of every image's corners under ``sig_px^2 I + J S J^T`` at (X, Y)."""
+              robot_var: np.ndarray, setup: str, all_images: bool = False) -> Whitening:
+    """The whitening of every image's corners under ``sig_px^2 I + J S J^T`` at (X, Y). Raises
+    ``LinAlgError`` when an image's corners project to NaN, unless ``all_images`` (for
+    :meth:`Whitening.without`, whose folds raise it when they keep such an image)."""
     if np.all(robot_var <= _EXACT_VAR):
-        return _Whitener(views, None, None, sig_px)
+        return Whitening(views, None, None, sig_px)
     J, base = _corner_jacobian(views, invert(X), Y, project, setup)
-    if not np.all(np.isfinite(base)) or not np.all(np.isfinite(J)):
+    finite = views.per_image(np.all(np.isfinite(base), axis=1) & np.all(np.isfinite(J), axis=(1, 2))) == views.counts
+    if not (all_images or np.all(finite)):
         raise np.linalg.LinAlgError("corners projected to NaN")
     U = views.padded(J * np.sqrt(robot_var))
+    U[~finite] = 0.0  # only with all_images: such an image's block is never used (see Whitening.without)
     d2, V = np.linalg.eigh(np.swapaxes(U, 1, 2) @ U)
     q = np.sqrt(sig_px ** 2 + np.clip(d2, 0.0, None))
     M = (V * (1.0 / (sig_px * q * (q + sig_px)))[:, None, :]) @ np.swapaxes(V, 1, 2)
-    return _Whitener(views, U, M, sig_px)
+    return Whitening(views, U, M, sig_px, finite)
 
 
 def expected_rms_px(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project: Projector,
@@ -458,28 +569,33 @@ _MAX_ITERATIONS = 100
 
 
 def _refine_once(views: Views, X0: np.ndarray, Y0: np.ndarray, project: Projector, sig_px: float,
-                 robot_var: np.ndarray, setup: str, loss: str, f_scale: float
-                 ) -> tuple[np.ndarray, np.ndarray, float]:
+                 robot_var: np.ndarray, setup: str, loss: str, f_scale: float, whiten: Whitening | None = None,
+                 first: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """One weighted solve; returns X, Y and the RMS of the whitened residuals (1 when the noise model fits).
 
     Levenberg-Marquardt on the 12 parameters with the analytic Jacobian, re-linearised on the manifold after
     every accepted step; the robust ``loss`` ("huber" or "linear") by iteratively reweighted least squares,
-    which has the same minimum. The whitening is that of the starting point (fixed during the solve)."""
+    which has the same minimum. The whitening is that of the starting point (fixed during the solve;
+    ``whiten``, when given, is it, computed by the caller, and ``first`` the whitened residuals (2 M,) and
+    their derivative (2 M, 12) there, see :class:`FoldStart`)."""
     if loss not in ("huber", "linear"):
         raise ValueError(f"loss: expected 'huber' or 'linear', got {loss!r}")
-    whiten = _whitener(views, X0, Y0, project, sig_px, robot_var, setup)
+    if whiten is None:
+        whiten = _whitener(views, X0, Y0, project, sig_px, robot_var, setup)
     scale = f_scale if loss == "huber" else np.inf
 
     def residuals(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return whiten(predict_px(views, X, Y, project) - views.points_px).ravel()
 
     X, Y = X0, Y0
-    r = residuals(X, Y)
+    r = residuals(X, Y) if first is None else first[0]
     cost = _huber_cost(r, scale)
     lam = 1e-3
-    for _ in range(_MAX_ITERATIONS):
-        px, dpx = _residual_jacobian(views, X, Y, project)
-        J = whiten(dpx).reshape(-1, 12)
+    for iteration in range(_MAX_ITERATIONS):
+        if iteration == 0 and first is not None:
+            J = first[1]
+        else:
+            J = whiten(_residual_jacobian(views, X, Y, project)[1]).reshape(-1, 12)
         w = _huber_weights(r, scale)
         H = J.T @ (J * w[:, None])
         g = J.T @ (w * r)
