@@ -3,12 +3,12 @@ refinement of X and Y by reprojection error over every image (see :mod:`calibrat
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import cv2
 import numpy as np
-from scipy.optimize import minimize
 
 from calibration.closed_forms import PAIRWISE_METHODS, PairTerms
 from calibration.detect import Projector
@@ -392,8 +392,57 @@ def _fit_robot_var(views: Views, X: np.ndarray, Y: np.ndarray, project: Projecto
         return float(0.5 * np.sum(quad + logdet))
 
     upper = 0.5 * np.log(np.maximum(_CAP_VAR[[0, 3]] / floor_var[[0, 3]], 1.0))
-    best = minimize(nll, np.zeros(2), method="L-BFGS-B", bounds=list(zip(np.zeros(2), upper, strict=True)))
-    return floor_var * np.repeat(np.exp(2.0 * best.x), 3)
+    return floor_var * np.repeat(np.exp(2.0 * _minimize_in_box(nll, np.zeros(2), upper)), 3)
+
+
+def _minimize_in_box(f: Callable[[np.ndarray], float], lo: np.ndarray, hi: np.ndarray,
+                     step_tol: float = 1e-9, max_iterations: int = 100) -> np.ndarray:
+    """The minimiser of a smooth function ``f`` of a few variables within the box [lo, hi], from ``lo``:
+    projected Newton steps (gradient and Hessian by central differences; a variable held at a bound its
+    gradient pushes against is left out of the step), each halved until ``f`` decreases, until a step moves
+    less than ``step_tol``. For the two log-scales of the robot noise, whose likelihood is smooth and cheap
+    (6 x 6 algebra per image): the minimum to far below any figure reported, without scipy.optimize, whose
+    import cost more than a whole solve's leave-one-out."""
+    h = 1e-4
+    x = np.clip(np.asarray(lo, dtype=float), lo, hi)
+    fx = f(x)
+    k = len(x)
+    E = np.eye(k) * h
+    for _ in range(max_iterations):
+        f_plus = np.array([f(x + e) for e in E])
+        f_minus = np.array([f(x - e) for e in E])
+        g = (f_plus - f_minus) / (2.0 * h)
+        H = np.diag((f_plus - 2.0 * fx + f_minus) / (h * h))
+        for a in range(k):
+            for b in range(a + 1, k):
+                H[a, b] = H[b, a] = (f(x + E[a] + E[b]) - f(x + E[a] - E[b]) - f(x - E[a] + E[b])
+                                     + f(x - E[a] - E[b])) / (4.0 * h * h)
+        free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+        if not np.any(free):
+            break
+        step = np.zeros(k)
+        Hf = H[np.ix_(free, free)]
+        try:
+            newton = np.linalg.solve(Hf, -g[free])
+            ok = np.all(np.linalg.eigvalsh(Hf) > 0)
+        except np.linalg.LinAlgError:
+            ok = False
+        # Not convex here: a gradient step, scaled by the curvature's size.
+        step[free] = newton if ok else -g[free] / max(float(np.abs(np.diag(Hf)).max()), 1.0)
+        t = 1.0
+        while t > 1e-12:
+            x1 = np.clip(x + t * step, lo, hi)
+            f1 = f(x1)
+            if f1 <= fx:
+                break
+            t *= 0.5
+        else:
+            break
+        moved = float(np.max(np.abs(x1 - x)))
+        x, fx = x1, f1
+        if moved < step_tol:
+            break
+    return x
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
