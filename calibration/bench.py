@@ -10,7 +10,9 @@ of the solved transform, medians over seeds, for both set-ups.
 (this tree) with one solve thread instead of one per CPU; ``--baseline-tree`` runs the same on the same
 data with the code of another checkout (the path before a change) side by side and prints how far apart
 their leave-one-out figures are. Medians and the load average: the machine may be shared and its
-timings noisy.
+timings noisy. ``wall_s`` is the solve's own time (reading the set included, imports not); ``import_s``
+the imports before it and ``process_s`` the whole fresh process, as a command line pays it. A cold run
+detects every image (an empty detection cache), a warm one finds every detection cached.
 
 Data: rendered views of the 10 x 7 ChArUco board (640 x 480, image noise putting corners about 0.2 px
 RMS off), robot poses with 0.05 mm / 0.01 deg noise per axis.
