@@ -31,7 +31,7 @@ class Detection:
 
     bbox_px   : (x, y, w, h) AOI bounding box in full-resolution colour pixels.
     aoi_mask  : (h, w) bool, the AOI inside ``bbox_px``: object pixels with valid depth.
-    depth     : (h, w) uint16 raw depth inside ``bbox_px`` (a view into the frame).
+    depth     : (h, w) uint16 raw depth inside ``bbox_px`` (a C-contiguous copy).
     """
 
     bbox_px: tuple[int, int, int, int]
@@ -137,10 +137,13 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     bx, by, bw, bh = cv2.boundingRect(hull)
     filled = filled[by:by + bh, bx:bx + bw]
     X0, Y0 = x0 + bx, y0 + by
-    d = depth[Y0:Y0 + bh, X0:X0 + bw]
+    # A contiguous copy of the box's depth (a few hundred kB): the kernels that read it per pixel run
+    # several times faster on contiguous rows than on a view into the frame, and it is writable also when
+    # the frame is not.
+    d = np.ascontiguousarray(depth[Y0:Y0 + bh, X0:X0 + bw])
     # The hull's fill eroded by an ellipse of 2 edge_erode_px + 1 (as cv2.erode with a zero border), where
     # there is depth: one interval per row of the convex fill.
-    aoi = kernels.eroded_convex_aoi(filled, _half_widths(2 * cfg.edge_erode_px + 1), kernels.writable(d))
+    aoi = kernels.eroded_convex_aoi(filled, _half_widths(2 * cfg.edge_erode_px + 1), d)
     if int(np.count_nonzero(aoi)) < 3:
         return "the white object has no valid depth"
     return Detection((int(X0), int(Y0), int(bw), int(bh)), aoi, d)

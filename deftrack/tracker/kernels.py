@@ -131,24 +131,33 @@ def deformation_map(depth, valid, xn, yn, lin, const, dome, R, o, c, scale):  # 
                 dv[x] = v if vrow[x] else f(0.0)
         for x in range(w):
             cv[x] = f(1.0) if vrow[x] else f(0.0)
+        hs, hc = hsum[y], hcnt[y]
         if w == 1:
-            hsum[y, 0], hcnt[y, 0] = dv[0], cv[0]
+            hs[0], hc[0] = dv[0], cv[0]
             continue
-        hsum[y, 0] = dv[1] + dv[0] + dv[1]
-        hcnt[y, 0] = cv[1] + cv[0] + cv[1]
-        for x in range(1, w - 1):
-            hsum[y, x] = dv[x - 1] + dv[x] + dv[x + 1]
-            hcnt[y, x] = cv[x - 1] + cv[x] + cv[x + 1]
-        hsum[y, w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
-        hcnt[y, w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
+        hs[0] = dv[1] + dv[0] + dv[1]
+        hc[0] = cv[1] + cv[0] + cv[1]
+        # The interior through shifted slices indexed from 0 (x - 1 as an index costs a wrap-around check
+        # per access, which keeps the loop from vectorising); the same sums in the same order.
+        hs_in, hc_in = hs[1:w - 1], hc[1:w - 1]
+        dl, dm, dr = dv[:w - 2], dv[1:w - 1], dv[2:]
+        cl, cm, cr = cv[:w - 2], cv[1:w - 1], cv[2:]
+        for x in range(w - 2):
+            hs_in[x] = dl[x] + dm[x] + dr[x]
+            hc_in[x] = cl[x] + cm[x] + cr[x]
+        hs[w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
+        hc[w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
     out = np.empty((h, w), dtype=np.float32)
     for y in range(h):
         ya = y - 1 if y > 0 else min(1, h - 1)
         yb = y + 1 if y < h - 1 else max(h - 2, 0)
+        sa, sb, sc = hsum[ya], hsum[y], hsum[yb]
+        ca, cb, cc = hcnt[ya], hcnt[y], hcnt[yb]
+        vrow, orow = valid[y], out[y]
         for x in range(w):
-            num = hsum[ya, x] + hsum[y, x] + hsum[yb, x]
-            den = hcnt[ya, x] + hcnt[y, x] + hcnt[yb, x]
-            out[y, x] = num / den if valid[y, x] else f(-1.0)
+            num = sa[x] + sb[x] + sc[x]
+            den = ca[x] + cb[x] + cc[x]
+            orow[x] = num / den if vrow[x] else f(-1.0)
     return out
 
 
@@ -466,21 +475,32 @@ def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compile
 
     A convex fill is one run per row, so the erosion is one interval per row (no pass per kernel
     element); a row with a gap (a fill clipped at the border can have one) is checked pixel by pixel
-    through the runs of ones either side of each pixel."""
+    through the runs of ones either side of each pixel. Each row's run is found from its ends inwards
+    (the box is mostly inside the fill), and an empty row counts as one run (of nothing): it empties the
+    rows whose erosion reaches it through their intervals alone."""
     h, w = filled.shape
     r = (half_widths.shape[0] - 1) // 2
     first = np.full(h, w, dtype=np.int64)
     last = np.full(h, -1, dtype=np.int64)
     whole = np.ones(h, dtype=np.bool_)
     for y in range(h):
-        n = 0
-        for x in range(w):
-            if filled[y, x]:
-                if first[y] == w:
-                    first[y] = x
-                last[y] = x
-                n += 1
-        whole[y] = n == last[y] - first[y] + 1
+        row = filled[y]
+        a = 0
+        while a < w and row[a] == 0:
+            a += 1
+        if a == w:
+            continue
+        b = w - 1
+        while row[b] == 0:
+            b -= 1
+        first[y], last[y] = a, b
+        # Loops over slices from 0: an index that might be negative costs a wrap-around check per access,
+        # which keeps the loop from vectorising.
+        seg = row[a:b + 1]
+        ones = 0
+        for x in range(seg.shape[0]):
+            ones += seg[x] != 0
+        whole[y] = ones == b - a + 1
     # Ones to the left / right of each pixel including it, for the rows with a gap only (no arrays the
     # size of the box when there is none, as for a fill that lies inside the box).
     gaps = not whole.all()
@@ -511,16 +531,26 @@ def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compile
             lo = max(lo, first[yy] + hw)
             hi = min(hi, last[yy] - hw)
             exact = exact and whole[yy]
-        for x in range(max(lo, 0), min(hi, w - 1) + 1):
-            ok = depth[y, x] != 0
-            if ok and not exact:
+        lo, hi = max(lo, 0), min(hi, w - 1)
+        if hi < lo:
+            continue
+        dseg = depth[y, lo:hi + 1]
+        oseg = out[y, lo:hi + 1]
+        if exact:
+            for i in range(oseg.shape[0]):
+                oseg[i] = dseg[i] != 0
+            continue
+        for i in range(oseg.shape[0]):
+            x = lo + i
+            ok = dseg[i] != 0
+            if ok:
                 for dy in range(-r, r + 1):
                     hw = half_widths[dy + r]
                     yy = y + dy
                     if hw >= 0 and not whole[yy] and (left[yy, x] <= hw or right[yy, x] <= hw):
                         ok = False
                         break
-            out[y, x] = ok
+            oseg[i] = ok
     return out
 
 

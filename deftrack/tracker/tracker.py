@@ -97,7 +97,7 @@ def _fit_surface(det: Detection, frame: RGBDFrame, cfg: TrackerConfig, rng: np.r
     # (3, M) points of the AOI on a grid, and which of them lie at no depth edge: a fit point whose depth
     # differs from a neighbour's 2 px away by more than EDGE_JUMP_M (a flying pixel, a side seen at a
     # grazing angle) may not widen the top face's outline.
-    P_t, smooth = kernels.fit_grid(kernels.writable(det.depth), det.aoi_mask, xn, yn, step, float(frame.depth_scale_m),
+    P_t, smooth = kernels.fit_grid(det.depth, det.aoi_mask, xn, yn, step, float(frame.depth_scale_m),
                                    EDGE_JUMP_M / frame.depth_scale_m)
     surface = fit_surface(P_t.T, cfg.surface_inlier_m, cfg.surface_iterations, rng, outline_ok=smooth, warm=warm)
     if surface is not None:
