@@ -554,6 +554,122 @@ def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compile
     return out
 
 
+@numba.njit(**_JIT)
+def frame_from_normal(n):  # pragma: no cover - compiled
+    """(3, 3) columns e1, e2, n: a right-handed frame whose third axis is the (3,) normal ``n`` made unit."""
+    s = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    n0, n1, n2 = n[0] / s, n[1] / s, n[2] / s
+    r0, r1, r2 = (1.0, 0.0, 0.0) if abs(n0) < 0.9 else (0.0, 1.0, 0.0)
+    d = r0 * n0 + r1 * n1 + r2 * n2
+    e0, e1, e2 = r0 - d * n0, r1 - d * n1, r2 - d * n2
+    s = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    e0, e1, e2 = e0 / s, e1 / s, e2 / s
+    out = np.empty((3, 3))
+    out[0, 0], out[1, 0], out[2, 0] = e0, e1, e2
+    out[0, 1], out[1, 1], out[2, 1] = n1 * e2 - n2 * e1, n2 * e0 - n0 * e2, n0 * e1 - n1 * e0
+    out[0, 2], out[1, 2], out[2, 2] = n0, n1, n2
+    return out
+
+
+@numba.njit(**_JIT)
+def surface_points(p, q, R, origin, coef):  # pragma: no cover - compiled
+    """(N, 3) camera-frame points of the height field ``h = coef . (1, p, q, p^2, p q, q^2)`` over the (N,)
+    (p, q) of the surface frame R (3, 3; columns e1, e2, n) with origin ``origin`` (3,), metres."""
+    m = p.shape[0]
+    out = np.empty((m, 3))
+    for i in range(m):
+        pi, qi = p[i], q[i]
+        hi = coef[0] + coef[1] * pi + coef[2] * qi + coef[3] * pi * pi + coef[4] * pi * qi + coef[5] * qi * qi
+        for k in range(3):
+            out[i, k] = R[k, 0] * pi + R[k, 1] * qi + R[k, 2] * hi + origin[k]
+    return out
+
+
+@numba.njit(**_JIT)
+def surface_normals(p, q, R, coef):  # pragma: no cover - compiled
+    """(N, 3) unit normals (out of the object) of that height field over (N,) (p, q), camera frame."""
+    m = p.shape[0]
+    out = np.empty((m, 3))
+    for i in range(m):
+        hp = coef[1] + 2.0 * coef[3] * p[i] + coef[4] * q[i]
+        hq = coef[2] + coef[4] * p[i] + 2.0 * coef[5] * q[i]
+        x = -hp * R[0, 0] - hq * R[0, 1] + R[0, 2]
+        y = -hp * R[1, 0] - hq * R[1, 1] + R[1, 2]
+        z = -hp * R[2, 0] - hq * R[2, 1] + R[2, 2]
+        s = np.sqrt(x * x + y * y + z * z)
+        out[i, 0], out[i, 1], out[i, 2] = x / s, y / s, z / s
+    return out
+
+
+@numba.njit(**_JIT)
+def surface_intersect(rays, below, R, origin, coef, steps):  # pragma: no cover - compiled
+    """(N, 3) where the (N, 3) rays (z = 1, camera frame) meet that height field lowered by (N,) ``below``
+    (metres): ``steps`` Newton steps on the ray parameter from where they meet the plane h = c0 - below."""
+    m = rays.shape[0]
+    out = np.empty((m, 3))
+    o_p = -(origin[0] * R[0, 0] + origin[1] * R[1, 0] + origin[2] * R[2, 0])
+    o_q = -(origin[0] * R[0, 1] + origin[1] * R[1, 1] + origin[2] * R[2, 1])
+    o_h = -(origin[0] * R[0, 2] + origin[1] * R[1, 2] + origin[2] * R[2, 2])
+    c = coef
+    for i in range(m):
+        x, y, z = rays[i, 0], rays[i, 1], rays[i, 2]
+        rp = x * R[0, 0] + y * R[1, 0] + z * R[2, 0]
+        rq = x * R[0, 1] + y * R[1, 1] + z * R[2, 1]
+        rh = x * R[0, 2] + y * R[1, 2] + z * R[2, 2]
+        d = below[i]
+        t = (c[0] - d - o_h) / rh
+        for _ in range(steps):
+            p = o_p + t * rp
+            q = o_q + t * rq
+            height = c[0] + c[1] * p + c[2] * q + c[3] * p * p + c[4] * p * q + c[5] * q * q
+            g = o_h + t * rh - (height - d)
+            dg = rh - ((c[1] + 2 * c[3] * p + c[4] * q) * rp + (c[2] + c[4] * p + 2 * c[5] * q) * rq)
+            t = t - g / dg
+        out[i, 0], out[i, 1], out[i, 2] = x * t, y * t, z * t
+    return out
+
+
+@numba.njit(**_JIT)
+def inward_normals(poly):  # pragma: no cover - compiled
+    """(K, 2) unit inward normal of each edge ``poly[i] -> poly[i + 1]`` of the convex polygon (K, 2)."""
+    k = poly.shape[0]
+    cx, cy = 0.0, 0.0
+    for j in range(k):
+        cx += poly[j, 0]
+        cy += poly[j, 1]
+    cx, cy = cx / k, cy / k
+    out = np.empty((k, 2))
+    for j in range(k):
+        ex = poly[(j + 1) % k, 0] - poly[j, 0]
+        ey = poly[(j + 1) % k, 1] - poly[j, 1]
+        length = max(np.sqrt(ex * ex + ey * ey), 1e-12)
+        nx, ny = -ey / length, ex / length
+        sign = 1.0 if (cx - poly[j, 0]) * nx + (cy - poly[j, 1]) * ny >= 0 else -1.0
+        out[j, 0], out[j, 1] = nx * sign, ny * sign
+    return out
+
+
+@numba.njit(**_JIT)
+def inside_polygon_m(points, R, origin, poly, inward, grow):  # pragma: no cover - compiled
+    """(N,) how far each (N, 3) camera-frame point lies inside the convex polygon (K, 2) ``poly`` in the
+    (p, q) plane of the surface frame (R, origin), with (K, 2) unit inward edge normals ``inward``, plus
+    ``grow`` (metres; negative outside): the least distance to an edge's line."""
+    m, k = points.shape[0], poly.shape[0]
+    out = np.empty(m)
+    off = np.empty(k)
+    for j in range(k):
+        off[j] = poly[j, 0] * inward[j, 0] + poly[j, 1] * inward[j, 1]
+    for i in range(m):
+        x, y, z = points[i, 0] - origin[0], points[i, 1] - origin[1], points[i, 2] - origin[2]
+        p = x * R[0, 0] + y * R[1, 0] + z * R[2, 0]
+        q = x * R[0, 1] + y * R[1, 1] + z * R[2, 1]
+        best = np.inf
+        for j in range(k):
+            best = min(best, p * inward[j, 0] + q * inward[j, 1] - off[j])
+        out[i] = best + grow
+    return out
+
+
 def writable(a: np.ndarray) -> np.ndarray:
     """``a`` itself, or a copy when it is read-only (a frame decoded straight from a buffer): numba
     compiles a kernel apart for read-only arrays, and ``warm_up`` prepares the writable ones only."""
@@ -594,5 +710,12 @@ def warm_up() -> float:
     cholesky_solve(np.eye(3), np.zeros(3))
     for depth in depths:
         eroded_convex_aoi(np.ones((4, 4), np.uint8), np.zeros(3, np.int64), depth)
+    R, o, c, v = np.eye(3), np.zeros(3), np.zeros(6), np.zeros(2)
+    frame_from_normal(np.array([0.0, 0.0, 1.0]))
+    surface_points(v, v, R, o, c)
+    surface_normals(v, v, R, c)
+    rays = np.ones((2, 3))
+    surface_intersect(rays, v, R, o, c, 1)
+    inside_polygon_m(rays, R, o, np.zeros((3, 2)), inward_normals(np.eye(3, 2)), 0.0)
     _warm = True
     return time.perf_counter() - t0

@@ -160,13 +160,12 @@ def fit_plane(xn: np.ndarray, yn: np.ndarray, z_m: np.ndarray, inlier_m: float, 
 
 def _frame_from_normal(n: np.ndarray) -> np.ndarray:
     """(3, 3) columns e1, e2, n: a right-handed frame whose third axis is the unit normal ``n``."""
-    n = n / np.sqrt(n @ n)
-    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = ref - (ref @ n) * n
-    e1 /= np.sqrt(e1 @ e1)
-    # n x e1 written out: np.cross costs more than the rest of this function on 3-vectors.
-    e2 = np.array([n[1] * e1[2] - n[2] * e1[1], n[2] * e1[0] - n[0] * e1[2], n[0] * e1[1] - n[1] * e1[0]])
-    return np.column_stack([e1, e2, n])
+    return kernels.frame_from_normal(np.ascontiguousarray(n, dtype=np.float64))
+
+
+def _vector(values: np.ndarray) -> np.ndarray:
+    """(N,) C-contiguous float64 of ``values`` (a kernel's argument type)."""
+    return np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
 
 
 def _mean_of(values: np.ndarray, rows: np.ndarray) -> float:
@@ -236,40 +235,31 @@ class Surface:
         pqh = self.to_pqh(points_camera_m)
         return self.height(pqh[:, 0], pqh[:, 1]) - pqh[:, 2]
 
+    def __post_init__(self) -> None:
+        # The compiled kernels below take C-contiguous float64 arrays (one signature each, see warm_up).
+        self.R_camera_surface = np.ascontiguousarray(self.R_camera_surface, dtype=np.float64)
+        self.origin_camera_m = np.ascontiguousarray(self.origin_camera_m, dtype=np.float64)
+        self.coef = np.ascontiguousarray(self.coef, dtype=np.float64)
+        self.outline_pq_m = np.ascontiguousarray(self.outline_pq_m, dtype=np.float64).reshape(-1, 2)
+
     def point_at(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(N, 3) the surface points over (p, q), camera frame, metres."""
-        pqh = np.column_stack([p, q, self.height(p, q)])
-        return pqh @ self.R_camera_surface.T + self.origin_camera_m
+        return kernels.surface_points(_vector(p), _vector(q), self.R_camera_surface, self.origin_camera_m, self.coef)
 
     def normal_at(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(N, 3) unit surface normals over (p, q), out of the object, camera frame."""
-        c = self.coef
-        hp = c[1] + 2 * c[3] * p + c[4] * q
-        hq = c[2] + c[4] * p + 2 * c[5] * q
-        n = np.column_stack([-hp, -hq, np.ones_like(p)]) @ self.R_camera_surface.T
-        return n / np.linalg.norm(n, axis=1, keepdims=True)
+        return kernels.surface_normals(_vector(p), _vector(q), self.R_camera_surface, self.coef)
 
     def intersect(self, rays: np.ndarray, below_m: np.ndarray | float = 0.0) -> np.ndarray:
         """(N, 3) where rays (N, 3), z = 1, meet the surface lowered by ``below_m`` (N,), camera frame.
 
         Newton's method on the ray parameter (a dome); a plane needs one step, or none when it is the
         frame's own (p, q) plane, as the fitted planes are: the start is then exact."""
-        rays = np.asarray(rays, dtype=float)
-        d = np.broadcast_to(np.asarray(below_m, dtype=float), (rays.shape[0],))
-        r_pqh = rays @ self.R_camera_surface
-        o_pqh = -self.origin_camera_m @ self.R_camera_surface
-        t = (self.coef[0] - d - o_pqh[2]) / r_pqh[:, 2]
+        rays = np.ascontiguousarray(rays, dtype=np.float64).reshape(-1, 3)
+        d = _vector(np.broadcast_to(np.asarray(below_m, dtype=np.float64), (rays.shape[0],)))
         steps = 4 if self.kind == "dome" else (1 if self.coef[1] or self.coef[2] else 0)
-        for _ in range(steps):
-            p = o_pqh[0] + t * r_pqh[:, 0]
-            q = o_pqh[1] + t * r_pqh[:, 1]
-            # h(t) = o_h + t * r_h must equal height(p, q) - d; Newton step on that.
-            c = self.coef
-            g = o_pqh[2] + t * r_pqh[:, 2] - (self.height(p, q) - d)
-            dg = r_pqh[:, 2] - ((c[1] + 2 * c[3] * p + c[4] * q) * r_pqh[:, 0]
-                                + (c[2] + c[4] * p + 2 * c[5] * q) * r_pqh[:, 1])
-            t = t - g / dg
-        return rays * t[:, None]
+        # Newton's method on h(t) = o_h + t * r_h = height(p(t), q(t)) - d, in one compiled pass.
+        return kernels.surface_intersect(rays, d, self.R_camera_surface, self.origin_camera_m, self.coef, steps)
 
     def above(self, points_camera_m: np.ndarray) -> np.ndarray:
         """(N, 3) the surface points straight above (along n) camera-frame points, camera frame."""
@@ -278,19 +268,15 @@ class Surface:
 
     def _inward_normals(self) -> np.ndarray:
         """(K, 2) unit inward normal of each edge ``outline[i] -> outline[i + 1]``."""
-        poly = self.outline_pq_m
-        edge = np.roll(poly, -1, axis=0) - poly
-        length = np.maximum(np.linalg.norm(edge, axis=1), 1e-12)
-        inward = np.column_stack([-edge[:, 1], edge[:, 0]]) / length[:, None]
-        return inward * np.where(((poly.mean(axis=0) - poly) * inward).sum(axis=1) >= 0, 1.0, -1.0)[:, None]
+        return kernels.inward_normals(self.outline_pq_m)
 
     def inside_outline_m(self, points_camera_m: np.ndarray) -> np.ndarray:
         """(N,) how far each camera-frame point lies inside the top face's outline (the hull grown by
         ``outline_grow_m``), measured in the surface frame's (p, q) plane, metres; negative outside."""
-        pq = self.to_pqh(points_camera_m)[:, :2]
-        a, inward = self.outline_pq_m, self._inward_normals()
-        # (pq - a_k) . n_k for every point and edge k, as one (N, 2) x (2, K) product.
-        return (pq @ inward.T - (a * inward).sum(axis=1)).min(axis=1) + self.outline_grow_m
+        pts = np.ascontiguousarray(points_camera_m, dtype=np.float64).reshape(-1, 3)
+        # min over the edges k of (pq - a_k) . n_k, in one compiled pass.
+        return kernels.inside_polygon_m(pts, self.R_camera_surface, self.origin_camera_m, self.outline_pq_m,
+                                        self._inward_normals(), float(self.outline_grow_m))
 
     def outline_corners_pq_m(self) -> np.ndarray:
         """(K, 2) the corners of the grown outline in (p, q), metres."""

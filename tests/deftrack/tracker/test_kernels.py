@@ -284,3 +284,53 @@ def test_eroded_convex_aoi_equals_opencv_erode(erode_px) -> None:
         want = want.view(bool) & (depth != 0)
         got = kernels.eroded_convex_aoi(filled, _half_widths(2 * erode_px + 1), depth)
         assert np.array_equal(got, want)
+
+
+def _frame_reference(n):
+    n = n / np.sqrt(n @ n)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = ref - (ref @ n) * n
+    e1 /= np.sqrt(e1 @ e1)
+    return np.column_stack([e1, np.cross(n, e1), n])
+
+
+@pytest.mark.parametrize(("sag_m", "camera_height_m", "angle_deg"), [(0.0, 0.6, 20.0), (0.008, 0.35, -35.0)])
+def test_surface_geometry_kernels_equal_the_numpy_reference(sag_m, camera_height_m, angle_deg) -> None:
+    """The fitted surface's points, normals, ray intersections and the distance inside its outline (the
+    numpy passes the kernels replaced, written out here) on a plane and a dome, to float64 rounding."""
+    frame, det, surface, _, _ = _scene(sag_m, camera_height_m, angle_deg)
+    assert surface.kind == ("dome" if sag_m else "plane")
+    R, o, c = surface.R_camera_surface, surface.origin_camera_m, surface.coef
+    for n in (np.array([0.1, -0.2, -0.97]), np.array([0.95, 0.1, 0.3]), R[:, 2]):
+        assert float(np.abs(kernels.frame_from_normal(n) - _frame_reference(n)).max()) <= 1e-15
+    rng = np.random.default_rng(1)
+    p, q = rng.uniform(-0.05, 0.05, 300), rng.uniform(-0.04, 0.04, 300)
+    h = c[0] + c[1] * p + c[2] * q + c[3] * p * p + c[4] * p * q + c[5] * q * q
+    want_pts = np.column_stack([p, q, h]) @ R.T + o
+    assert float(np.abs(surface.point_at(p, q) - want_pts).max()) <= 1e-15
+    hp, hq = c[1] + 2 * c[3] * p + c[4] * q, c[2] + c[4] * p + 2 * c[5] * q
+    nrm = np.column_stack([-hp, -hq, np.ones_like(p)]) @ R.T
+    want_n = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    assert float(np.abs(surface.normal_at(p, q) - want_n).max()) <= 1e-15
+    # Rays through those points, 0-10 mm below the surface: Newton's steps as the numpy loop made them.
+    rays = want_pts / want_pts[:, 2:3]
+    below = rng.uniform(0.0, 0.01, p.size)
+    r_pqh, o_pqh = rays @ R, -o @ R
+    t = (c[0] - below - o_pqh[2]) / r_pqh[:, 2]
+    for _ in range(4 if surface.kind == "dome" else (1 if c[1] or c[2] else 0)):
+        pp, qq = o_pqh[0] + t * r_pqh[:, 0], o_pqh[1] + t * r_pqh[:, 1]
+        g = o_pqh[2] + t * r_pqh[:, 2] - (surface.height(pp, qq) - below)
+        dg = r_pqh[:, 2] - ((c[1] + 2 * c[3] * pp + c[4] * qq) * r_pqh[:, 0]
+                            + (c[2] + c[4] * pp + 2 * c[5] * qq) * r_pqh[:, 1])
+        t = t - g / dg
+    assert float(np.abs(surface.intersect(rays, below) - rays * t[:, None]).max()) <= 1e-15
+    poly = surface.outline_pq_m
+    edge = np.roll(poly, -1, axis=0) - poly
+    inward = np.column_stack([-edge[:, 1], edge[:, 0]]) / np.linalg.norm(edge, axis=1)[:, None]
+    inward *= np.where(((poly.mean(axis=0) - poly) * inward).sum(axis=1) >= 0, 1.0, -1.0)[:, None]
+    assert float(np.abs(kernels.inward_normals(poly) - inward).max()) <= 1e-15
+    pq = surface.to_pqh(want_pts)[:, :2]
+    want_in = (pq @ inward.T - (poly * inward).sum(axis=1)).min(axis=1) + surface.outline_grow_m
+    got_in = surface.inside_outline_m(want_pts)
+    assert float(np.abs(got_in - want_in).max()) <= 1e-15
+    assert 0 < np.count_nonzero(got_in > 0) < got_in.size  # points inside and outside the outline
