@@ -30,7 +30,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from scipy.interpolate import make_smoothing_spline
 
@@ -178,39 +177,25 @@ class Poly:
     """A least-squares polynomial ``s(t)`` in a centred, scaled variable (well conditioned at any degree)."""
 
     def __init__(self, t: np.ndarray, s: np.ndarray, degree: int) -> None:
-        # Sums and a Cholesky solve of the normal equations: np.mean's and np.linalg.solve's own overhead
-        # is most of the cost of a fit to a hundred points (and the curve choice makes several).
-        self.c = float(t.sum()) / t.size
-        self.h = max(float(np.abs(t - self.c).max()), 1.0)
-        V = self._vander(t, degree)
-        G = V.T @ V
-        G.flat[::degree + 2] += 1e-12
-        ok, coef = cv2.solve(G, (V.T @ s).reshape(-1, 1), flags=cv2.DECOMP_CHOLESKY)
+        # The normal equations summed and solved in one compiled call (``kernels.poly_fit``): numpy's and
+        # OpenCV's own overhead per call was most of the cost of a fit to a hundred points, and the curve
+        # choice makes several per frame.
+        self.c, self.h, ok, coef, G, b = kernels.poly_fit(_floats(t), _floats(s), int(degree))
         if not ok:
-            coef = np.linalg.lstsq(G, V.T @ s, rcond=None)[0].reshape(-1, 1)
-        self.coef = coef[:, 0]
+            coef = np.linalg.lstsq(G, b, rcond=None)[0]
+        self.coef = coef
         self.degree = degree
 
-    def _vander(self, t: np.ndarray, degree: int) -> np.ndarray:
-        u = (t - self.c) / self.h
-        V = np.empty((u.size, degree + 1))
-        V[:, 0] = 1.0
-        for k in range(1, degree + 1):
-            V[:, k] = u if k == 1 else V[:, k - 1] * u
-        return V
-
     def __call__(self, t: np.ndarray) -> np.ndarray:
-        # Horner's scheme: the curve is evaluated several times per frame on every scan line.
-        u = (np.asarray(t, dtype=np.float64) - self.c) / self.h
-        if self.coef.size == 1:
-            return np.full(u.shape, self.coef[0])
-        # The first step (c_n * u + c_n-1) makes the output array: no np.full of c_n to start from.
-        out = u * self.coef[-1]
-        out += self.coef[-2]
-        for c in self.coef[-3::-1]:
-            out *= u
-            out += c
-        return out
+        # Horner's scheme (``kernels.poly_eval``): the curve is evaluated several times per frame on every
+        # scan line.
+        t = np.asarray(t, dtype=np.float64)
+        return kernels.poly_eval(_floats(t), self.c, self.h, self.coef).reshape(t.shape)
+
+
+def _floats(values: np.ndarray) -> np.ndarray:
+    """(N,) C-contiguous float64 of ``values`` (a kernel's argument type)."""
+    return np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
 
 
 def clamp(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -255,18 +240,12 @@ def _ransac_line(t: np.ndarray, s: np.ndarray, iterations: int, thr: float,
         i = rng.integers(0, n, k)
         j = rng.integers(0, n, k)
         done += k
-        dt = t[j] - t[i]
-        ok = dt != 0
-        if not ok.any():
+        # The chunk's hypotheses scored in one compiled pass (no (k, N) residual arrays).
+        used, score, res = kernels.line_pair_scores(t, s, i, j, float(thr))
+        if not used:
             continue
-        i, j, dt = i[ok], j[ok], dt[ok]
-        a = (s[j] - s[i]) / dt
-        b = s[i] - a * t[i]
-        res = np.abs(s[None, :] - (a[:, None] * t[None, :] + b[:, None]))
-        score = (res < thr).sum(axis=1) - 1e-3 * np.minimum(res, thr).sum(axis=1) / thr
-        c = int(np.argmax(score))
-        if score[c] > best_score:
-            best_score, best_res = float(score[c]), res[c]
+        if score > best_score:
+            best_score, best_res = float(score), res
             needed = ransac_rounds_needed(float(np.count_nonzero(best_res < thr)) / n, 2)
     if best_res is None:
         return None

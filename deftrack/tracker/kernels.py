@@ -670,6 +670,143 @@ def inside_polygon_m(points, R, origin, poly, inward, grow):  # pragma: no cover
     return out
 
 
+@numba.njit(**_JIT)
+def poly_fit(t, s, degree):  # pragma: no cover - compiled
+    """Least squares ``s = sum_k coef[k] u^k`` with ``u = (t - c) / h`` over the (N,) float64 ``t``, ``s``
+    (c their mean, h max(the largest |t - c|, 1)): the normal equations (diagonal + 1e-12) by Cholesky.
+    (c, h, ok, (degree + 1,) coef, the (k, k) system and its (k,) right-hand side); ok is False (coef
+    undefined) when the system is not positive definite."""
+    n = t.shape[0]
+    c = 0.0
+    for i in range(n):
+        c += t[i]
+    c = c / n
+    h = 0.0
+    for i in range(n):
+        h = max(h, abs(t[i] - c))
+    h = max(h, 1.0)
+    k = degree + 1
+    G = np.zeros((k, k))
+    b = np.zeros(k)
+    v = np.empty(k)
+    for i in range(n):
+        u = (t[i] - c) / h
+        v[0] = 1.0
+        for j in range(1, k):
+            v[j] = u if j == 1 else v[j - 1] * u
+        for j in range(k):
+            b[j] += v[j] * s[i]
+            for m in range(k):
+                G[j, m] += v[j] * v[m]
+    for j in range(k):
+        G[j, j] += 1e-12
+    ok, coef = cholesky_solve(G, b)
+    return c, h, ok, coef, G, b
+
+
+@numba.njit(**_JIT)
+def poly_eval(t, c, h, coef):  # pragma: no cover - compiled
+    """(N,) ``sum_k coef[k] u^k`` at ``u = (t - c) / h`` for the (N,) float64 ``t``, by Horner's scheme."""
+    n, k = t.shape[0], coef.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        u = (t[i] - c) / h
+        if k == 1:
+            out[i] = coef[0]
+            continue
+        acc = u * coef[k - 1] + coef[k - 2]
+        for j in range(k - 3, -1, -1):
+            acc = acc * u + coef[j]
+        out[i] = acc
+    return out
+
+
+@numba.njit(**_JIT)
+def line_pair_scores(t, s, i, j, thr):  # pragma: no cover - compiled
+    """RANSAC's hypotheses: the line ``s = a t + b`` through each pair of the (N,) points (t, s) indexed by
+    (K,) ``i``, ``j`` (pairs with equal t skipped), scored as its points within ``thr`` less 1e-3 x its
+    residuals (clipped at ``thr``) over ``thr``. (any pair used, the best score (the first on a tie), (N,)
+    absolute residuals of the best line)."""
+    n, m = t.shape[0], i.shape[0]
+    res = np.empty(n)
+    best_res = np.empty(n)
+    best = -np.inf
+    used = False
+    for k in range(m):
+        dt = t[j[k]] - t[i[k]]
+        if dt == 0:
+            continue
+        used = True
+        a = (s[j[k]] - s[i[k]]) / dt
+        b = s[i[k]] - a * t[i[k]]
+        count = 0
+        clipped = 0.0
+        for x in range(n):
+            r = abs(s[x] - (a * t[x] + b))
+            res[x] = r
+            count += r < thr
+            clipped += min(r, thr)
+        score = count - 1e-3 * clipped / thr
+        if score > best:
+            best = score
+            best_res[:] = res
+    return used, best, best_res
+
+
+@numba.njit(**_JIT)
+def hull_candidates(pq, rows):  # pragma: no cover - compiled
+    """(K, 2) float32: the points (pq[0, i], pq[1, i]) (float64, rounded to float32) where (M,) bool
+    ``rows``, less those strictly inside the octagon of their extreme points along x, y, x + y and x - y
+    (which are inside the convex hull and no corner of it): the hull of the rest is the hull of all."""
+    m = pq.shape[1]
+    n = 0
+    for i in range(m):
+        n += rows[i]
+    pts = np.empty((n, 2), dtype=np.float32)
+    k = 0
+    for i in range(m):
+        if rows[i]:
+            pts[k, 0], pts[k, 1] = np.float32(pq[0, i]), np.float32(pq[1, i])
+            k += 1
+    if n < 9:
+        return pts
+    # The extremes in counter-clockwise order: max x, max x + y, max y, max y - x, min x, min x + y,
+    # min y, max x - y.
+    ext = np.zeros(8, dtype=np.int64)
+    best = np.full(8, -np.inf)
+    for i in range(n):
+        x, y = np.float64(pts[i, 0]), np.float64(pts[i, 1])
+        keys = (x, x + y, y, y - x, -x, -x - y, -y, x - y)
+        for e in range(8):
+            if keys[e] > best[e]:
+                best[e] = keys[e]
+                ext[e] = i
+    keep = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        x, y = np.float64(pts[i, 0]), np.float64(pts[i, 1])
+        inside = True
+        edges = 0
+        for e in range(8):
+            a, b = ext[e], ext[(e + 1) % 8]
+            if a == b:
+                continue
+            ax, ay = np.float64(pts[a, 0]), np.float64(pts[a, 1])
+            bx, by = np.float64(pts[b, 0]), np.float64(pts[b, 1])
+            edges += 1
+            # Strictly left of every edge by more than rounding (a point on an edge is kept).
+            if (bx - ax) * (y - ay) - (by - ay) * (x - ax) <= 1e-15:
+                inside = False
+                break
+        keep[i] = not (inside and edges >= 3)
+    out = np.empty((int(keep.sum()), 2), dtype=np.float32)
+    k = 0
+    for i in range(n):
+        if keep[i]:
+            out[k, 0], out[k, 1] = pts[i, 0], pts[i, 1]
+            k += 1
+    return out
+
+
 def writable(a: np.ndarray) -> np.ndarray:
     """``a`` itself, or a copy when it is read-only (a frame decoded straight from a buffer): numba
     compiles a kernel apart for read-only arrays, and ``warm_up`` prepares the writable ones only."""
@@ -708,6 +845,12 @@ def warm_up() -> float:
     for dome in (False, True):
         trimmed_fit(pts, pts, pts, np.ones(12, bool), 0.001, dome, 5)
     cholesky_solve(np.eye(3), np.zeros(3))
+    tt = np.arange(4.0)
+    _, _, _, coef, _, _ = poly_fit(tt, tt, 1)
+    poly_eval(tt, 0.0, 1.0, coef)
+    idx = np.zeros(2, np.int64)
+    line_pair_scores(tt, tt, idx, idx + 1, 1.0)
+    hull_candidates(np.zeros((3, 12)), np.ones(12, np.bool_))
     for depth in depths:
         eroded_convex_aoi(np.ones((4, 4), np.uint8), np.zeros(3, np.int64), depth)
     R, o, c, v = np.eye(3), np.zeros(3), np.zeros(6), np.zeros(2)

@@ -418,7 +418,8 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
     near = (r_all < inlier_m) & (r_all > -OUTLINE_BELOW_M)
     if outline_ok is not None:
         near &= outline_ok | inl
-    hull = cv2.convexHull(np.ascontiguousarray(pqh_t[:2, near].T, dtype=np.float32))[:, 0, :].astype(np.float64)
+    # The hull of the points that can be its corners (the interior of their extremes' octagon dropped).
+    hull = cv2.convexHull(kernels.hull_candidates(pqh_t, near))[:, 0, :].astype(np.float64)
     return Surface(Rk, ok, coef, kind, float(inl.mean()), float(np.sqrt(np.mean(r * r))), hull, crit, plane=plane)
 
 

@@ -334,3 +334,71 @@ def test_surface_geometry_kernels_equal_the_numpy_reference(sag_m, camera_height
     got_in = surface.inside_outline_m(want_pts)
     assert float(np.abs(got_in - want_in).max()) <= 1e-15
     assert 0 < np.count_nonzero(got_in > 0) < got_in.size  # points inside and outside the outline
+
+
+def _poly_reference(t, s, degree):
+    """The numpy/OpenCV fit the kernels replaced: the centred, scaled Vandermonde normal equations."""
+    c = float(t.sum()) / t.size
+    h = max(float(np.abs(t - c).max()), 1.0)
+    u = (t - c) / h
+    V = np.column_stack([u**k for k in range(degree + 1)])
+    G = V.T @ V
+    G.flat[::degree + 2] += 1e-12
+    ok, coef = cv2.solve(G, (V.T @ s).reshape(-1, 1), flags=cv2.DECOMP_CHOLESKY)
+    assert ok
+    return lambda tt: np.polyval(coef[::-1, 0], (tt - c) / h)
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3, 5])
+def test_poly_fit_equals_the_numpy_reference(degree) -> None:
+    """A curve through 150 noisy scan-line maxima over 400 px, evaluated on every scan line."""
+    from deftrack.tracker.fitting import Poly
+
+    rng = np.random.default_rng(degree)
+    t = np.sort(rng.uniform(100.0, 500.0, 150))
+    s = 300.0 + 0.2 * t + 1e-4 * (t - 300.0) ** 2 + rng.normal(0.0, 0.5, t.size)
+    ts = np.arange(90.0, 511.0)
+    got, want = Poly(t, s, degree)(ts), _poly_reference(t, s, degree)(ts)
+    assert float(np.abs(got - want).max()) <= 1e-9
+
+
+def test_hull_candidates_give_opencvs_hull_of_all_the_points() -> None:
+    """The outline's hull from the candidates equals cv2.convexHull of every point, corner for corner: on
+    random clouds (also with duplicates and a grid's collinear rows) and on a scene's fit points."""
+    rng = np.random.default_rng(3)
+    clouds = [rng.normal(0.0, 0.02, (2, 1500)), np.mgrid[0:30, 0:40].reshape(2, -1) * 0.002,
+              np.repeat(rng.uniform(-0.05, 0.05, (2, 200)), 3, axis=1), rng.uniform(0.0, 0.01, (2, 5))]
+    frame, det, surface, xn, yn = _scene(0.008, 0.35, -35.0)
+    P_t, _ = kernels.fit_grid(det.depth, det.aoi_mask, xn, yn, 3, frame.depth_scale_m, 5.0)
+    clouds.append(((P_t.T - surface.origin_camera_m) @ surface.R_camera_surface).T[:2])
+    for pq in clouds:
+        pq = np.ascontiguousarray(pq, dtype=np.float64)
+        rows = rng.random(pq.shape[1]) < 0.9
+        cand = kernels.hull_candidates(pq, rows)
+        want = cv2.convexHull(np.ascontiguousarray(pq[:, rows].T, dtype=np.float32))
+        assert np.array_equal(cv2.convexHull(cand), want)
+        assert cand.shape[0] <= rows.sum()
+    assert cand.shape[0] < 0.5 * rows.sum()  # most of a top's points are dropped before the hull
+
+
+def test_ransac_scores_equal_the_numpy_reference() -> None:
+    """Each chunk's best line (score and residuals) as the numpy (k, N) arrays gave it."""
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.uniform(0.0, 300.0, 120))
+    s = 0.3 * t + 50.0 + rng.normal(0.0, 0.5, t.size)
+    s[::7] += rng.uniform(-30.0, 30.0, s[::7].size)
+    t[5] = t[6]  # a pair with equal t is skipped
+    for _ in range(20):
+        i, j = rng.integers(0, t.size, 32), rng.integers(0, t.size, 32)
+        i[0], j[0] = 5, 6
+        used, score, res = kernels.line_pair_scores(t, s, i, j, 2.0)
+        dt = t[j] - t[i]
+        ok = dt != 0
+        ii, jj, dt = i[ok], j[ok], dt[ok]
+        a = (s[jj] - s[ii]) / dt
+        b = s[ii] - a * t[ii]
+        want_res = np.abs(s[None, :] - (a[:, None] * t[None, :] + b[:, None]))
+        want = (want_res < 2.0).sum(axis=1) - 1e-3 * np.minimum(want_res, 2.0).sum(axis=1) / 2.0
+        c = int(np.argmax(want))
+        assert used and abs(score - want[c]) <= 1e-12
+        assert float(np.abs(res - want_res[c]).max()) <= 1e-12
