@@ -67,13 +67,11 @@ def _half_widths(size_px: int) -> np.ndarray:
     return out
 
 
-def _white_mask(rgb: np.ndarray, box: tuple[int, int, int, int], step: int, cfg: DetectionConfig, kernel_px: int,
-                close: bool = True) -> np.ndarray:
-    """(h, w) uint8 0 / 255: every ``step``-th pixel of the box (y0, y1, x0, x1) of the C-contiguous (H, W, 3)
-    RGB frame within the HSV range, opened (and closed) with an ellipse of ``kernel_px``."""
+def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int, close: bool = True) -> np.ndarray:
+    """(h, w) uint8 0 / 255: the (h, w, 3) RGB pixels (any strides) within the HSV range, opened (and
+    closed) with an ellipse of ``kernel_px``."""
     dlo, dhi, check_h = kernels.white_tables(tuple(cfg.hsv_low), tuple(cfg.hsv_high))
-    y0, y1, x0, x1 = box
-    mask = kernels.white_mask(rgb, y0, y1, x0, x1, step, step, dlo, dhi, check_h, cfg.hsv_low[0], cfg.hsv_high[0],
+    mask = kernels.white_mask(kernels.writable(rgb), dlo, dhi, check_h, cfg.hsv_low[0], cfg.hsv_high[0],
                               kernels.HSV_HDIV)
     k = _kernel(kernel_px)
     if k is not None:
@@ -89,19 +87,18 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     color_rgb : (H, W, 3) uint8 RGB; depth: (H, W) uint16 registered to it (0 = no data).
     """
     H, W = depth.shape
-    # The kernel reads the frame's rows in place (a read-only or strided frame is copied once).
-    rgb = kernels.writable(np.ascontiguousarray(color_rgb))
     step = max(1, W // COARSE_WIDTH_PX)
     ws, hs = max(1, W // step), max(1, H // step)
-    coarse_k = max(1, round(cfg.morph_kernel_px / step))
-    if step == 1 or (ws * step == W and hs * step == H):
-        # Nearest-neighbour decimation by a whole factor is every step-th pixel: the white test reads those
-        # alone (cv2.resize costs about as much as a pass over the whole frame).
-        coarse = _white_mask(rgb, (0, H, 0, W), step, cfg, coarse_k)
+    if step == 1:
+        small = color_rgb
+    elif ws * step == W and hs * step == H:
+        # Nearest-neighbour decimation by a whole factor is every step-th pixel: the white test reads a
+        # strided view of those alone (cv2.resize costs about as much as a pass over the whole frame).
+        small = color_rgb[::step, ::step]
     else:
-        small = cv2.resize(rgb, (ws, hs), interpolation=cv2.INTER_NEAREST)
-        coarse = _white_mask(small, (0, hs, 0, ws), 1, cfg, coarse_k)
+        small = cv2.resize(color_rgb, (ws, hs), interpolation=cv2.INTER_NEAREST)
     sx, sy = W / ws, H / hs
+    coarse = _white_mask(small, cfg, max(1, round(cfg.morph_kernel_px / step)))
     # Parts of one object split by a shaded groove are grouped by a small dilation.
     grouped = cv2.dilate(coarse, _GROUP_KERNEL)
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(grouped, connectivity=8)
@@ -122,7 +119,7 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     x0, y0 = max(0, int(x * sx) - pad), max(0, int(y * sy) - pad)
     x1, y1 = min(W, int((x + w) * sx) + pad), min(H, int((y + h) * sy) + pad)
     # No closing here: the convex hull below fills whatever closing would.
-    fine = _white_mask(rgb, (y0, y1, x0, x1), 1, cfg, cfg.morph_kernel_px, close=False)
+    fine = _white_mask(color_rgb[y0:y1, x0:x1], cfg, cfg.morph_kernel_px, close=False)
     ys = np.minimum((np.arange(y0, y1) / sy).astype(np.int64), hs - 1)
     xs = np.minimum((np.arange(x0, x1) / sx).astype(np.int64), ws - 1)
     contours, _ = cv2.findContours(fine, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)

@@ -43,24 +43,19 @@ def white_tables(lo: tuple[int, int, int], hi: tuple[int, int, int]) -> tuple[np
 
 
 @numba.njit(**_JIT)
-def white_mask(rgb, y0, y1, x0, x1, ystep, xstep, dlo, dhi, check_h, h_lo, h_hi, hdiv):  # pragma: no cover
-    """(h, w) uint8 255 where the RGB pixel's HSV (OpenCV's 8-bit conversion, H 0-179) lies within the
-    range that ``white_tables`` gave ``dlo`` / ``dhi`` / ``check_h`` for (and, when ``check_h``, H within
-    [h_lo, h_hi]), else 0, for every ``ystep``-th row and ``xstep``-th column of the box [y0, y1) x [x0, x1)
-    of the C-contiguous (H, W, 3) uint8 ``rgb``: ``cv2.inRange(cv2.cvtColor(box, COLOR_RGB2HSV), lo, hi)``
-    in one pass, with no HSV image and no copy of the box. ``hdiv``: ``HSV_HDIV``."""
-    h, w = (y1 - y0 + ystep - 1) // ystep, (x1 - x0 + xstep - 1) // xstep
+def white_mask(rgb, dlo, dhi, check_h, h_lo, h_hi, hdiv):  # pragma: no cover - compiled
+    """(h, w) uint8 255 where the (h, w, 3) uint8 RGB pixel's HSV (OpenCV's 8-bit conversion, H 0-179)
+    lies within the range that ``white_tables`` gave ``dlo`` / ``dhi`` / ``check_h`` for (and, when
+    ``check_h``, H within [h_lo, h_hi]), else 0: ``cv2.inRange(cv2.cvtColor(rgb, COLOR_RGB2HSV), lo, hi)``
+    in one pass, with no HSV image. ``hdiv``: ``HSV_HDIV``."""
+    h, w = rgb.shape[0], rgb.shape[1]
     out = np.empty((h, w), dtype=np.uint8)
     half = 1 << (_HSV_SHIFT - 1)
     for y in range(h):
-        # One row of the frame (C-contiguous: its layout is known when compiling, not only at run time).
-        row = rgb[y0 + y * ystep]
-        orow = out[y]
         for x in range(w):
-            xx = x0 + x * xstep
-            r = np.int64(row[xx, 0])
-            g = np.int64(row[xx, 1])
-            b = np.int64(row[xx, 2])
+            r = np.int64(rgb[y, x, 0])
+            g = np.int64(rgb[y, x, 1])
+            b = np.int64(rgb[y, x, 2])
             v = max(r, max(g, b))
             diff = v - min(r, min(g, b))
             ok = (diff >= dlo[v]) & (diff <= dhi[v])
@@ -75,7 +70,7 @@ def white_mask(rgb, y0, y1, x0, x1, ystep, xstep, dlo, dhi, check_h, h_lo, h_hi,
                 if hh < 0:
                     hh += 180
                 ok = hh >= h_lo and hh <= h_hi
-            orow[x] = 255 if ok else 0
+            out[y, x] = 255 if ok else 0
     return out
 
 
@@ -830,7 +825,8 @@ def warm_up() -> float:
     t0 = time.perf_counter()
     rgb = np.zeros((4, 4, 3), np.uint8)
     dlo, dhi, _ = white_tables((0, 0, 0), (179, 255, 255))
-    white_mask(rgb, 0, 4, 0, 4, 2, 2, dlo, dhi, True, 0, 179, HSV_HDIV)
+    for view in (rgb, rgb[::2, ::2]):
+        white_mask(view, dlo, dhi, True, 0, 179, HSV_HDIV)
     # The box's depth is a view into the frame; a box as wide as the frame is a contiguous one.
     depths = (np.ones((4, 8), np.uint16)[:, 2:6], np.ones((4, 4), np.uint16))
     valid = np.ones((4, 4), bool)

@@ -28,14 +28,11 @@ def test_white_mask_equals_opencv_hsv_in_range_on_every_colour(lo, hi) -> None:
     assert int(hsv[..., 0].max()) == kernels.HSV_H_MAX
     want = cv2.inRange(hsv, lo, hi)
     dlo, dhi, check_h = kernels.white_tables(lo, hi)
-    got = kernels.white_mask(rgb, 0, 4096, 0, 4096, 1, 1, dlo, dhi, check_h, lo[0], hi[0], kernels.HSV_HDIV)
+    got = kernels.white_mask(rgb, dlo, dhi, check_h, lo[0], hi[0], kernels.HSV_HDIV)
     assert int(np.count_nonzero(got != want)) == 0
-    # Every n-th pixel (the coarse detection's) and a box (the fine one's) read the same pixels; the hue,
-    # tested or not, agrees.
-    got = kernels.white_mask(rgb, 0, 4096, 0, 4096, 7, 5, dlo, dhi, True, lo[0], hi[0], kernels.HSV_HDIV)
+    # A strided view (the coarse detection's) reads the same pixels; the hue, tested or not, agrees.
+    got = kernels.white_mask(rgb[::7, ::5], dlo, dhi, True, lo[0], hi[0], kernels.HSV_HDIV)
     assert int(np.count_nonzero(got != want[::7, ::5])) == 0
-    got = kernels.white_mask(rgb, 100, 3001, 37, 2050, 1, 1, dlo, dhi, check_h, lo[0], hi[0], kernels.HSV_HDIV)
-    assert int(np.count_nonzero(got != want[100:3001, 37:2050])) == 0
 
 
 def _deformation_map_reference(z_raw, valid, xn, yn, surface, depth_scale_m):
