@@ -131,24 +131,33 @@ def deformation_map(depth, valid, xn, yn, lin, const, dome, R, o, c, scale):  # 
                 dv[x] = v if vrow[x] else f(0.0)
         for x in range(w):
             cv[x] = f(1.0) if vrow[x] else f(0.0)
+        hs, hc = hsum[y], hcnt[y]
         if w == 1:
-            hsum[y, 0], hcnt[y, 0] = dv[0], cv[0]
+            hs[0], hc[0] = dv[0], cv[0]
             continue
-        hsum[y, 0] = dv[1] + dv[0] + dv[1]
-        hcnt[y, 0] = cv[1] + cv[0] + cv[1]
-        for x in range(1, w - 1):
-            hsum[y, x] = dv[x - 1] + dv[x] + dv[x + 1]
-            hcnt[y, x] = cv[x - 1] + cv[x] + cv[x + 1]
-        hsum[y, w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
-        hcnt[y, w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
+        hs[0] = dv[1] + dv[0] + dv[1]
+        hc[0] = cv[1] + cv[0] + cv[1]
+        # The interior through shifted slices indexed from 0 (x - 1 as an index costs a wrap-around check
+        # per access, which keeps the loop from vectorising); the same sums in the same order.
+        hs_in, hc_in = hs[1:w - 1], hc[1:w - 1]
+        dl, dm, dr = dv[:w - 2], dv[1:w - 1], dv[2:]
+        cl, cm, cr = cv[:w - 2], cv[1:w - 1], cv[2:]
+        for x in range(w - 2):
+            hs_in[x] = dl[x] + dm[x] + dr[x]
+            hc_in[x] = cl[x] + cm[x] + cr[x]
+        hs[w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
+        hc[w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
     out = np.empty((h, w), dtype=np.float32)
     for y in range(h):
         ya = y - 1 if y > 0 else min(1, h - 1)
         yb = y + 1 if y < h - 1 else max(h - 2, 0)
+        sa, sb, sc = hsum[ya], hsum[y], hsum[yb]
+        ca, cb, cc = hcnt[ya], hcnt[y], hcnt[yb]
+        vrow, orow = valid[y], out[y]
         for x in range(w):
-            num = hsum[ya, x] + hsum[y, x] + hsum[yb, x]
-            den = hcnt[ya, x] + hcnt[y, x] + hcnt[yb, x]
-            out[y, x] = num / den if valid[y, x] else f(-1.0)
+            num = sa[x] + sb[x] + sc[x]
+            den = ca[x] + cb[x] + cc[x]
+            orow[x] = num / den if vrow[x] else f(-1.0)
     return out
 
 
@@ -466,21 +475,32 @@ def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compile
 
     A convex fill is one run per row, so the erosion is one interval per row (no pass per kernel
     element); a row with a gap (a fill clipped at the border can have one) is checked pixel by pixel
-    through the runs of ones either side of each pixel."""
+    through the runs of ones either side of each pixel. Each row's run is found from its ends inwards
+    (the box is mostly inside the fill), and an empty row counts as one run (of nothing): it empties the
+    rows whose erosion reaches it through their intervals alone."""
     h, w = filled.shape
     r = (half_widths.shape[0] - 1) // 2
     first = np.full(h, w, dtype=np.int64)
     last = np.full(h, -1, dtype=np.int64)
     whole = np.ones(h, dtype=np.bool_)
     for y in range(h):
-        n = 0
-        for x in range(w):
-            if filled[y, x]:
-                if first[y] == w:
-                    first[y] = x
-                last[y] = x
-                n += 1
-        whole[y] = n == last[y] - first[y] + 1
+        row = filled[y]
+        a = 0
+        while a < w and row[a] == 0:
+            a += 1
+        if a == w:
+            continue
+        b = w - 1
+        while row[b] == 0:
+            b -= 1
+        first[y], last[y] = a, b
+        # Loops over slices from 0: an index that might be negative costs a wrap-around check per access,
+        # which keeps the loop from vectorising.
+        seg = row[a:b + 1]
+        ones = 0
+        for x in range(seg.shape[0]):
+            ones += seg[x] != 0
+        whole[y] = ones == b - a + 1
     # Ones to the left / right of each pixel including it, for the rows with a gap only (no arrays the
     # size of the box when there is none, as for a fill that lies inside the box).
     gaps = not whole.all()
@@ -511,16 +531,279 @@ def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compile
             lo = max(lo, first[yy] + hw)
             hi = min(hi, last[yy] - hw)
             exact = exact and whole[yy]
-        for x in range(max(lo, 0), min(hi, w - 1) + 1):
-            ok = depth[y, x] != 0
-            if ok and not exact:
+        lo, hi = max(lo, 0), min(hi, w - 1)
+        if hi < lo:
+            continue
+        dseg = depth[y, lo:hi + 1]
+        oseg = out[y, lo:hi + 1]
+        if exact:
+            for i in range(oseg.shape[0]):
+                oseg[i] = dseg[i] != 0
+            continue
+        for i in range(oseg.shape[0]):
+            x = lo + i
+            ok = dseg[i] != 0
+            if ok:
                 for dy in range(-r, r + 1):
                     hw = half_widths[dy + r]
                     yy = y + dy
                     if hw >= 0 and not whole[yy] and (left[yy, x] <= hw or right[yy, x] <= hw):
                         ok = False
                         break
-            out[y, x] = ok
+            oseg[i] = ok
+    return out
+
+
+@numba.njit(**_JIT)
+def frame_from_normal(n):  # pragma: no cover - compiled
+    """(3, 3) columns e1, e2, n: a right-handed frame whose third axis is the (3,) normal ``n`` made unit."""
+    s = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    n0, n1, n2 = n[0] / s, n[1] / s, n[2] / s
+    r0, r1, r2 = (1.0, 0.0, 0.0) if abs(n0) < 0.9 else (0.0, 1.0, 0.0)
+    d = r0 * n0 + r1 * n1 + r2 * n2
+    e0, e1, e2 = r0 - d * n0, r1 - d * n1, r2 - d * n2
+    s = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    e0, e1, e2 = e0 / s, e1 / s, e2 / s
+    out = np.empty((3, 3))
+    out[0, 0], out[1, 0], out[2, 0] = e0, e1, e2
+    out[0, 1], out[1, 1], out[2, 1] = n1 * e2 - n2 * e1, n2 * e0 - n0 * e2, n0 * e1 - n1 * e0
+    out[0, 2], out[1, 2], out[2, 2] = n0, n1, n2
+    return out
+
+
+@numba.njit(**_JIT)
+def surface_points(p, q, R, origin, coef):  # pragma: no cover - compiled
+    """(N, 3) camera-frame points of the height field ``h = coef . (1, p, q, p^2, p q, q^2)`` over the (N,)
+    (p, q) of the surface frame R (3, 3; columns e1, e2, n) with origin ``origin`` (3,), metres."""
+    m = p.shape[0]
+    out = np.empty((m, 3))
+    for i in range(m):
+        pi, qi = p[i], q[i]
+        hi = coef[0] + coef[1] * pi + coef[2] * qi + coef[3] * pi * pi + coef[4] * pi * qi + coef[5] * qi * qi
+        for k in range(3):
+            out[i, k] = R[k, 0] * pi + R[k, 1] * qi + R[k, 2] * hi + origin[k]
+    return out
+
+
+@numba.njit(**_JIT)
+def surface_normals(p, q, R, coef):  # pragma: no cover - compiled
+    """(N, 3) unit normals (out of the object) of that height field over (N,) (p, q), camera frame."""
+    m = p.shape[0]
+    out = np.empty((m, 3))
+    for i in range(m):
+        hp = coef[1] + 2.0 * coef[3] * p[i] + coef[4] * q[i]
+        hq = coef[2] + coef[4] * p[i] + 2.0 * coef[5] * q[i]
+        x = -hp * R[0, 0] - hq * R[0, 1] + R[0, 2]
+        y = -hp * R[1, 0] - hq * R[1, 1] + R[1, 2]
+        z = -hp * R[2, 0] - hq * R[2, 1] + R[2, 2]
+        s = np.sqrt(x * x + y * y + z * z)
+        out[i, 0], out[i, 1], out[i, 2] = x / s, y / s, z / s
+    return out
+
+
+@numba.njit(**_JIT)
+def surface_intersect(rays, below, R, origin, coef, steps):  # pragma: no cover - compiled
+    """(N, 3) where the (N, 3) rays (z = 1, camera frame) meet that height field lowered by (N,) ``below``
+    (metres): ``steps`` Newton steps on the ray parameter from where they meet the plane h = c0 - below."""
+    m = rays.shape[0]
+    out = np.empty((m, 3))
+    o_p = -(origin[0] * R[0, 0] + origin[1] * R[1, 0] + origin[2] * R[2, 0])
+    o_q = -(origin[0] * R[0, 1] + origin[1] * R[1, 1] + origin[2] * R[2, 1])
+    o_h = -(origin[0] * R[0, 2] + origin[1] * R[1, 2] + origin[2] * R[2, 2])
+    c = coef
+    for i in range(m):
+        x, y, z = rays[i, 0], rays[i, 1], rays[i, 2]
+        rp = x * R[0, 0] + y * R[1, 0] + z * R[2, 0]
+        rq = x * R[0, 1] + y * R[1, 1] + z * R[2, 1]
+        rh = x * R[0, 2] + y * R[1, 2] + z * R[2, 2]
+        d = below[i]
+        t = (c[0] - d - o_h) / rh
+        for _ in range(steps):
+            p = o_p + t * rp
+            q = o_q + t * rq
+            height = c[0] + c[1] * p + c[2] * q + c[3] * p * p + c[4] * p * q + c[5] * q * q
+            g = o_h + t * rh - (height - d)
+            dg = rh - ((c[1] + 2 * c[3] * p + c[4] * q) * rp + (c[2] + c[4] * p + 2 * c[5] * q) * rq)
+            t = t - g / dg
+        out[i, 0], out[i, 1], out[i, 2] = x * t, y * t, z * t
+    return out
+
+
+@numba.njit(**_JIT)
+def inward_normals(poly):  # pragma: no cover - compiled
+    """(K, 2) unit inward normal of each edge ``poly[i] -> poly[i + 1]`` of the convex polygon (K, 2)."""
+    k = poly.shape[0]
+    cx, cy = 0.0, 0.0
+    for j in range(k):
+        cx += poly[j, 0]
+        cy += poly[j, 1]
+    cx, cy = cx / k, cy / k
+    out = np.empty((k, 2))
+    for j in range(k):
+        ex = poly[(j + 1) % k, 0] - poly[j, 0]
+        ey = poly[(j + 1) % k, 1] - poly[j, 1]
+        length = max(np.sqrt(ex * ex + ey * ey), 1e-12)
+        nx, ny = -ey / length, ex / length
+        sign = 1.0 if (cx - poly[j, 0]) * nx + (cy - poly[j, 1]) * ny >= 0 else -1.0
+        out[j, 0], out[j, 1] = nx * sign, ny * sign
+    return out
+
+
+@numba.njit(**_JIT)
+def inside_polygon_m(points, R, origin, poly, inward, grow):  # pragma: no cover - compiled
+    """(N,) how far each (N, 3) camera-frame point lies inside the convex polygon (K, 2) ``poly`` in the
+    (p, q) plane of the surface frame (R, origin), with (K, 2) unit inward edge normals ``inward``, plus
+    ``grow`` (metres; negative outside): the least distance to an edge's line."""
+    m, k = points.shape[0], poly.shape[0]
+    out = np.empty(m)
+    off = np.empty(k)
+    for j in range(k):
+        off[j] = poly[j, 0] * inward[j, 0] + poly[j, 1] * inward[j, 1]
+    for i in range(m):
+        x, y, z = points[i, 0] - origin[0], points[i, 1] - origin[1], points[i, 2] - origin[2]
+        p = x * R[0, 0] + y * R[1, 0] + z * R[2, 0]
+        q = x * R[0, 1] + y * R[1, 1] + z * R[2, 1]
+        best = np.inf
+        for j in range(k):
+            best = min(best, p * inward[j, 0] + q * inward[j, 1] - off[j])
+        out[i] = best + grow
+    return out
+
+
+@numba.njit(**_JIT)
+def poly_fit(t, s, degree):  # pragma: no cover - compiled
+    """Least squares ``s = sum_k coef[k] u^k`` with ``u = (t - c) / h`` over the (N,) float64 ``t``, ``s``
+    (c their mean, h max(the largest |t - c|, 1)): the normal equations (diagonal + 1e-12) by Cholesky.
+    (c, h, ok, (degree + 1,) coef, the (k, k) system and its (k,) right-hand side); ok is False (coef
+    undefined) when the system is not positive definite."""
+    n = t.shape[0]
+    c = 0.0
+    for i in range(n):
+        c += t[i]
+    c = c / n
+    h = 0.0
+    for i in range(n):
+        h = max(h, abs(t[i] - c))
+    h = max(h, 1.0)
+    k = degree + 1
+    G = np.zeros((k, k))
+    b = np.zeros(k)
+    v = np.empty(k)
+    for i in range(n):
+        u = (t[i] - c) / h
+        v[0] = 1.0
+        for j in range(1, k):
+            v[j] = u if j == 1 else v[j - 1] * u
+        for j in range(k):
+            b[j] += v[j] * s[i]
+            for m in range(k):
+                G[j, m] += v[j] * v[m]
+    for j in range(k):
+        G[j, j] += 1e-12
+    ok, coef = cholesky_solve(G, b)
+    return c, h, ok, coef, G, b
+
+
+@numba.njit(**_JIT)
+def poly_eval(t, c, h, coef):  # pragma: no cover - compiled
+    """(N,) ``sum_k coef[k] u^k`` at ``u = (t - c) / h`` for the (N,) float64 ``t``, by Horner's scheme."""
+    n, k = t.shape[0], coef.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        u = (t[i] - c) / h
+        if k == 1:
+            out[i] = coef[0]
+            continue
+        acc = u * coef[k - 1] + coef[k - 2]
+        for j in range(k - 3, -1, -1):
+            acc = acc * u + coef[j]
+        out[i] = acc
+    return out
+
+
+@numba.njit(**_JIT)
+def line_pair_scores(t, s, i, j, thr):  # pragma: no cover - compiled
+    """RANSAC's hypotheses: the line ``s = a t + b`` through each pair of the (N,) points (t, s) indexed by
+    (K,) ``i``, ``j`` (pairs with equal t skipped), scored as its points within ``thr`` less 1e-3 x its
+    residuals (clipped at ``thr``) over ``thr``. (any pair used, the best score (the first on a tie), (N,)
+    absolute residuals of the best line)."""
+    n, m = t.shape[0], i.shape[0]
+    res = np.empty(n)
+    best_res = np.empty(n)
+    best = -np.inf
+    used = False
+    for k in range(m):
+        dt = t[j[k]] - t[i[k]]
+        if dt == 0:
+            continue
+        used = True
+        a = (s[j[k]] - s[i[k]]) / dt
+        b = s[i[k]] - a * t[i[k]]
+        count = 0
+        clipped = 0.0
+        for x in range(n):
+            r = abs(s[x] - (a * t[x] + b))
+            res[x] = r
+            count += r < thr
+            clipped += min(r, thr)
+        score = count - 1e-3 * clipped / thr
+        if score > best:
+            best = score
+            best_res[:] = res
+    return used, best, best_res
+
+
+@numba.njit(**_JIT)
+def hull_candidates(pq, rows):  # pragma: no cover - compiled
+    """(K, 2) float32: the points (pq[0, i], pq[1, i]) (float64, rounded to float32) where (M,) bool
+    ``rows``, less those strictly inside the octagon of their extreme points along x, y, x + y and x - y
+    (which are inside the convex hull and no corner of it): the hull of the rest is the hull of all."""
+    m = pq.shape[1]
+    n = 0
+    for i in range(m):
+        n += rows[i]
+    pts = np.empty((n, 2), dtype=np.float32)
+    k = 0
+    for i in range(m):
+        if rows[i]:
+            pts[k, 0], pts[k, 1] = np.float32(pq[0, i]), np.float32(pq[1, i])
+            k += 1
+    if n < 9:
+        return pts
+    # The extremes in counter-clockwise order: max x, max x + y, max y, max y - x, min x, min x + y,
+    # min y, max x - y.
+    ext = np.zeros(8, dtype=np.int64)
+    best = np.full(8, -np.inf)
+    for i in range(n):
+        x, y = np.float64(pts[i, 0]), np.float64(pts[i, 1])
+        keys = (x, x + y, y, y - x, -x, -x - y, -y, x - y)
+        for e in range(8):
+            if keys[e] > best[e]:
+                best[e] = keys[e]
+                ext[e] = i
+    keep = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        x, y = np.float64(pts[i, 0]), np.float64(pts[i, 1])
+        inside = True
+        edges = 0
+        for e in range(8):
+            a, b = ext[e], ext[(e + 1) % 8]
+            if a == b:
+                continue
+            ax, ay = np.float64(pts[a, 0]), np.float64(pts[a, 1])
+            bx, by = np.float64(pts[b, 0]), np.float64(pts[b, 1])
+            edges += 1
+            # Strictly left of every edge by more than rounding (a point on an edge is kept).
+            if (bx - ax) * (y - ay) - (by - ay) * (x - ax) <= 1e-15:
+                inside = False
+                break
+        keep[i] = not (inside and edges >= 3)
+    out = np.empty((int(keep.sum()), 2), dtype=np.float32)
+    k = 0
+    for i in range(n):
+        if keep[i]:
+            out[k, 0], out[k, 1] = pts[i, 0], pts[i, 1]
+            k += 1
     return out
 
 
@@ -562,7 +845,20 @@ def warm_up() -> float:
     for dome in (False, True):
         trimmed_fit(pts, pts, pts, np.ones(12, bool), 0.001, dome, 5)
     cholesky_solve(np.eye(3), np.zeros(3))
+    tt = np.arange(4.0)
+    _, _, _, coef, _, _ = poly_fit(tt, tt, 1)
+    poly_eval(tt, 0.0, 1.0, coef)
+    idx = np.zeros(2, np.int64)
+    line_pair_scores(tt, tt, idx, idx + 1, 1.0)
+    hull_candidates(np.zeros((3, 12)), np.ones(12, np.bool_))
     for depth in depths:
         eroded_convex_aoi(np.ones((4, 4), np.uint8), np.zeros(3, np.int64), depth)
+    R, o, c, v = np.eye(3), np.zeros(3), np.zeros(6), np.zeros(2)
+    frame_from_normal(np.array([0.0, 0.0, 1.0]))
+    surface_points(v, v, R, o, c)
+    surface_normals(v, v, R, c)
+    rays = np.ones((2, 3))
+    surface_intersect(rays, v, R, o, c, 1)
+    inside_polygon_m(rays, R, o, np.zeros((3, 2)), inward_normals(np.eye(3, 2)), 0.0)
     _warm = True
     return time.perf_counter() - t0
