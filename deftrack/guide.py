@@ -37,6 +37,7 @@ from deftrack.output.preview import PreviewData
 from deftrack.output.run_files import jpeg_round_trip, preview_to_record, write_preview_files
 from deftrack.sources.factory import is_live_spec, open_source
 from deftrack.track import iter_tracked, no_frames_error
+from deftrack.tracker import kernels as tracker_kernels
 from deftrack.tracker.result import TrackResult
 from robot import ik_kernels
 from robot.arm_lock import controller_address
@@ -372,8 +373,11 @@ def prepare_cell(config: Config, calib, T_flange_tcp: np.ndarray) -> None:
     camera, the obstacles; the object's box is set on it per frame) and run the checks once on a
     stand-in cut, so that the checks after the frame only measure: building the model takes tens of
     milliseconds, and a process's first check pays for its first calls into numpy and Pinocchio and for
-    loading the compiled kinematics kernels (:func:`robot.ik_kernels.warm_up`)."""
+    loading the compiled kinematics kernels (:func:`robot.ik_kernels.warm_up`). The tracker's kernels are
+    loaded here too (:func:`deftrack.tracker.kernels.warm_up`, about 1.8 s in a fresh process): a live
+    camera's tracker is built at its first frame, which would otherwise pay for them."""
     ik_kernels.warm_up()
+    tracker_kernels.warm_up()
     kin = kinematics(config.robot.model, T_flange_tcp)
     z = config.safety.table_z_m
     placeholder = (np.array([0.40, -0.05, z]), np.array([0.50, 0.05, z + 0.04]))

@@ -8,7 +8,8 @@ return home): tracking, the line into the base frame, the trajectory, the safety
 i.e. the IK of every sample, and the collision check of the arm and the tool against the table, the
 eye-to-hand camera at its calibrated pose, the tracked object's box and the arm itself along every
 move), the moves to send, up to the moment the first motion command is handed to the robot backend.
-Then how far the batched IK of the checks is from the per-pose IK, and the simulated robot's speed
+Then how far the batched IK of the checks is from an independent per-pose solve (Pinocchio's damped least
+squares) and how well its joints reproduce the poses by Pinocchio's FK, and the simulated robot's speed
 relative to real time (from :mod:`robot.bench`). Medians over the repeats; first, the one-off time of
 loading the compiled kinematics kernels (:func:`robot.ik_kernels.warm_up`, before any frame).
 """
@@ -84,8 +85,11 @@ def bench_latency(width: int, height: int, repeats: int) -> dict[str, float]:
 
 
 def batched_ik_difference(repeats: int) -> dict[str, float]:
-    """The reach walk's batched IK against per-pose ``ik`` on the samples of the default cut's moves:
-    the largest joint difference (rad) and the median time of each (ms)."""
+    """The reach walk's batched closed-form IK (:meth:`URKinematics.ik_path`) on the samples of the default
+    cut's moves against a solve that shares none of its code: Pinocchio's damped least squares on its own
+    FK and Jacobian (:meth:`URKinematics.refine`), each sample from the previous sample's answer (the
+    start joints for the first), run until it converges. Returns the largest joint difference (rad), the
+    worst pose error of the batched joints by Pinocchio's FK (m, rad) and the median time of each (ms)."""
     cfg = Config()
     kin = URKinematics(cfg.robot.model, cfg.robot.T_flange_tcp)
     q0 = np.array(cfg.robot.sim_start_joints)
@@ -100,15 +104,17 @@ def batched_ik_difference(repeats: int) -> dict[str, float]:
         t0 = time.perf_counter()
         batch = kin.ik_path(poses, q0)
         t1 = time.perf_counter()
-        per_pose, q = [], q0
+        independent, q = [], q0
         for T in poses:
-            q = kin.ik(T, q)
-            per_pose.append(q)
+            q = kin.refine(T, q, iterations=50)
+            independent.append(q)
         t2 = time.perf_counter()
         t_batch.append((t1 - t0) * 1e3)
         t_pose.append((t2 - t1) * 1e3)
-    diff = max(float(np.abs(a - b).max()) for a, b in zip(batch, per_pose, strict=True))
-    return {"samples": len(poses), "max_diff_rad": diff, "batch_ms": statistics.median(t_batch),
+    diff = max(float(np.abs(a - b).max()) for a, b in zip(batch, independent, strict=True))
+    errors = np.array([kin.pose_error(q, T) for q, T in zip(batch, poses, strict=True)])
+    return {"samples": len(poses), "max_diff_rad": diff, "max_pos_err_m": float(errors[:, 0].max()),
+            "max_rot_err_rad": float(errors[:, 1].max()), "batch_ms": statistics.median(t_batch),
             "per_pose_ms": statistics.median(t_pose)}
 
 
@@ -136,8 +142,10 @@ def main(argv: list[str] | None = None) -> int:
     print("by the process's own CPU time, frame -> first robot command: "
           + ", ".join(f"{size} {ms:.2f} ms" for size, ms in cpu_totals))
     ik = batched_ik_difference(max(3, args.repeats // 2))
-    print(f"batched IK over {ik['samples']} samples: {ik['batch_ms']:.1f} ms, per-pose {ik['per_pose_ms']:.1f} ms, "
-          f"largest joint difference {ik['max_diff_rad']:.1e} rad")
+    print(f"batched IK over {ik['samples']} samples: {ik['batch_ms']:.1f} ms; against Pinocchio's damped least "
+          f"squares per pose ({ik['per_pose_ms']:.0f} ms): largest joint difference {ik['max_diff_rad']:.1e} rad; "
+          f"pose error of the batched joints by Pinocchio's FK {ik['max_pos_err_m']:.1e} m, "
+          f"{ik['max_rot_err_rad']:.1e} rad")
 
     sim = bench_sim(max(3, args.repeats // 2))
     print(f"sim robot: {sim['sim_s']:.2f} s of motion in {sim['wall_s']:.2f} s wall = "

@@ -190,15 +190,45 @@ def test_duplicate_obstacle_names_are_refused():
         ObstacleConfig(name="")
 
 
+def _surface_points(part) -> np.ndarray:
+    """(K, 3) points of ``part``'s surface in its joint's frame where a rigid motion moves it farthest: a
+    point's displacement is convex in the point, so its largest over a convex part is at the extreme points
+    (a box's corners, a cylinder's rim circles, a capsule's end spheres, the last two sampled finely)."""
+    if part.kind == "box":
+        h = 0.5 * np.array(part.size_m)
+        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+    else:
+        r, length = part.size_m
+        if part.kind == "cylinder":
+            a = np.linspace(0.0, 2 * np.pi, 64, endpoint=False)
+            ring = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros_like(a)])
+            local = np.vstack([ring + [0.0, 0.0, z] for z in (-0.5 * length, 0.5 * length)])
+        else:
+            k = np.arange(400) + 0.5
+            polar, azimuth = np.arccos(1 - 2 * k / 400), np.pi * (1 + 5**0.5) * k
+            sphere = r * np.column_stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth),
+                                          np.cos(polar)])
+            local = np.vstack([sphere + [0.0, 0.0, z] for z in (-0.5 * length, 0.5 * length)])
+    T = part.T_joint_part
+    return local @ T[:3, :3].T + T[:3, 3]
+
+
 def test_motion_bounds_along_a_joint_path_hold_and_follow_the_arms_reach(kin):
     """Per piece of a joint path, the bound on how far each group's moving part moves (from the lever arms
-    taken where the arm is) is never exceeded by the part's centre, measured by Pinocchio at 201 points
-    along the piece against the other side's frame (the base for the cell), and is tighter than the chain's
-    lever arms alone."""
+    taken where the arm is) is never exceeded by any point of the part's surface, measured by Pinocchio at
+    201 points along the piece against the other side's frame (the base for the cell), and is tighter than
+    the chain's lever arms alone."""
     cc = _collision(kin, SafetyConfig(), T_base_camera=look_at(np.array([0.28, 0.0, 0.8]),
                                                                np.array([0.45, 0.0, 0.0]), DOWN))
     rng = np.random.default_rng(5)
     data = kin.pin_model.createData()
+    # Per group: the part that moves (on the later joint of its pairs), its surface points, the other frame.
+    movers = []
+    for grp in cc._groups:
+        a, b = cc.pairs[grp.pairs[0]]
+        if cc.parts[a].joint > cc.parts[b].joint:
+            a, b = b, a
+        movers.append((_surface_points(cc.parts[b]), cc.parts[b].joint, cc.parts[a].joint))
     tighter = []
     for _ in range(6):
         q0 = Q_START + rng.uniform(-1.0, 1.0, 6)
@@ -208,18 +238,13 @@ def test_motion_bounds_along_a_joint_path_hold_and_follow_the_arms_reach(kin):
         assert np.all(bound <= lever + 1e-12)
         tighter.append(bound.sum() / lever.sum())
         moved = np.zeros(len(bound))
-        start = None
+        start = [None] * len(bound)
         for u in np.linspace(0.0, 1.0, 201):
             pin.forwardKinematics(kin.pin_model, data, q0 + u * (q1 - q0))
-            here = []
-            for g, grp in enumerate(cc._groups):
-                # The other side's frame: the joint its parts ride on (0: the base).
-                a, b = cc.pairs[grp.pairs[0]]
-                other = min(cc.parts[a].joint, cc.parts[b].joint)
-                M = data.oMi[other].inverse() * data.oMi[int(cc._g_joint[g])]
-                here.append(M.rotation @ cc._g_centre[g] + M.translation)
-            here = np.array(here)
-            start = here if start is None else start
-            moved = np.maximum(moved, np.linalg.norm(here - start, axis=1))
+            for g, (points, joint, other) in enumerate(movers):
+                M = data.oMi[other].inverse() * data.oMi[joint]
+                here = points @ M.rotation.T + M.translation
+                start[g] = here if start[g] is None else start[g]
+                moved[g] = max(moved[g], float(np.linalg.norm(here - start[g], axis=1).max()))
         assert np.all(moved <= bound + 1e-9), (moved - bound).max()
     assert np.mean(tighter) < 0.9, np.mean(tighter)
