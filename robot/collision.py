@@ -22,8 +22,6 @@ are measured a few times per move, the close ones often.
 
 from __future__ import annotations
 
-import bisect
-import math
 from dataclasses import dataclass
 
 import coal
@@ -141,17 +139,12 @@ class _Group:
     other joint (0: the cell and the base).
 
     pairs : pair indices.   lever : (6,) m per rad of each joint, bounding how fast the two sides close in.
-    full, cut : (GeometryData with only these pairs active, live results per pair index); ``cut`` leaves out
-    the tool tip against the object (None when nothing is left).   flange_arm : for a part on the last link
-    against the cell, the distance (m) from the flange origin to its farthest point, else None.
-    own : 1 when all are the arm's own pairs, 0 when none is, -1 when some are (each pair's result is read)."""
+    flange_arm : for a part on the last link against the cell, the distance (m) from the flange origin to
+    its farthest point, else None."""
 
     pairs: list[int]
     lever: np.ndarray
-    full: tuple | None
-    cut: tuple | None
     flange_arm: float | None
-    own: int
 
 
 class CellCollision:
@@ -240,18 +233,13 @@ class CellCollision:
             lever = np.zeros(6)
             for k in range(first, part.joint + 1):
                 lever[k - 1] = self._chain_lever_m(k, part)
-            gd_all = self._group_data(ks)
-            cut = [k for k in ks if not self._tip_object[k]]
-            gd_cut = self._group_data(cut) if len(cut) < len(ks) else gd_all
             # Parts on the last link, against the cell: rigid with the flange, bounded by its travel and turn
             # (distance from the flange origin to the part's farthest point).
             flange_arm = None
             if ja == 0 and part.joint == 6:
                 c = part.T_joint_part[:3, 3] - np.array([0.0, 0.0, d6])
                 flange_arm = float(np.linalg.norm(c)) + part.extent_m - float(np.linalg.norm(part.T_joint_part[:3, 3]))
-            own = self._own[ks]
-            kind = 1 if own.all() else (0 if not own.any() else -1)
-            self._groups.append(_Group(ks, lever, gd_all, gd_cut, flange_arm, kind))
+            self._groups.append(_Group(ks, lever, flange_arm))
             mask.append([first <= k <= part.joint for k in range(1, 7)])
             moving.append(b)
         self._group_lever = np.ascontiguousarray([g.lever for g in self._groups], dtype=float).reshape(-1, 6)
@@ -268,29 +256,47 @@ class CellCollision:
         self._flange_groups = np.array([g for g, grp in enumerate(self._groups) if grp.flange_arm is not None],
                                        dtype=int)
         self._flange_arms = np.array([self._groups[g].flange_arm for g in self._flange_groups], dtype=float)
-        # What check_path queries, made once: per group (index, GeometryData, results, pairs, own), for the
-        # moves that cut (tool tip against the object left out) and for the others.
-        self._own_of = self._own.astype(int).tolist()
-        self._queries: dict[bool, list[tuple]] = {}
-        for cutting in (False, True):
-            self._queries[cutting] = [
-                (g, gd[0], gd[1], [k for k in grp.pairs if not (cutting and self._tip_object[k])], grp.own)
-                for g, grp in enumerate(self._groups) if (gd := grp.cut if cutting else grp.full) is not None]
+        # For the lower bounds of check_path (:func:`robot.ik_kernels.schedule_checks`): the parts' shapes,
+        # the pairs, which pairs each move checks (the cutting moves leave out the tool tip against the
+        # object) and the groups' pairs.
+        n_parts = len(self.parts)
+        self._p_joint = np.array([p.joint for p in self.parts], dtype=np.int64)
+        self._p_T = np.zeros((n_parts, 4, 4))
+        self._p_kind = np.zeros(n_parts, dtype=np.int64)
+        self._p_axis = np.zeros(n_parts, dtype=np.int64)
+        self._p_half = np.zeros(n_parts)
+        self._p_radius = np.zeros(n_parts)
+        self._p_h = np.zeros((n_parts, 3))
+        for i in range(n_parts):
+            self._set_part_shape(i)
+        self._pair_a = np.array([i for i, _ in self.pairs], dtype=np.int64)
+        self._pair_b = np.array([j for _, j in self.pairs], dtype=np.int64)
+        self._pair_on = {False: np.ones(len(self.pairs), dtype=bool), True: ~self._tip_object}
+        self._g_ptr = np.cumsum([0] + [len(g.pairs) for g in self._groups]).astype(np.int64)
+        self._g_pairs = np.array([k for g in self._groups for k in g.pairs], dtype=np.int64)
+        self._own_i = self._own.astype(np.int64)
 
-    def _group_data(self, ks: list[int]):
-        """(``GeometryData`` with only the pairs ``ks`` active, a live view of each pair's result), None when
-        there are none."""
-        if not ks:
-            return None
-        gd = pin.GeometryData(self.geom_model)
-        keep = set(ks)
-        for k in range(len(self.pairs)):
-            if k not in keep:
-                gd.deactivateCollisionPair(k)
-        # Views made once: reading a result through one is several times cheaper than indexing the results
-        # vector after every query.
-        res = gd.distanceResults
-        return gd, [res[k] for k in range(len(self.pairs))]
+    def _set_part_shape(self, i: int) -> None:
+        """Part ``i``'s entry in the lower bounds' arrays: its placement on its joint and its shape (a
+        capsule or cylinder: its axis segment and radius; a box: its half extents and the capsule holding
+        it, along its longest axis; a half-space: its top face's height)."""
+        p = self.parts[i]
+        self._p_T[i] = p.T_joint_part
+        if p.kind in ("capsule", "cylinder"):
+            r, length = p.size_m
+            self._p_kind[i] = ik_kernels.SEGMENT if p.kind == "capsule" else ik_kernels.CYLINDER
+            self._p_axis[i] = 2
+            self._p_half[i], self._p_radius[i] = 0.5 * length, r
+            self._p_h[i] = 0.0
+            return
+        h = 0.5 * np.asarray(p.size_m, dtype=float)
+        self._p_h[i] = h
+        if p.kind == "halfspace":
+            self._p_kind[i], self._p_axis[i], self._p_half[i], self._p_radius[i] = ik_kernels.HALFSPACE, 2, 0.0, 0.0
+            return
+        k = int(np.argmax(h))
+        self._p_kind[i], self._p_axis[i], self._p_half[i] = ik_kernels.BOX, k, float(h[k])
+        self._p_radius[i] = float(np.linalg.norm(np.delete(h, k)))
 
     def set_object_box(self, min_m, max_m) -> None:
         """Move the object's box (parts ``object`` and ``object:tool``) to (min (3,), max (3,)), base frame,
@@ -309,6 +315,7 @@ class CellCollision:
             T[:3, 3] = 0.5 * (lo + hi)
             self.parts[i] = Part(p.name, p.link, p.kind, tuple(float(v) for v in size), p.joint, T, p.group, p.index,
                                  p.credit_m)
+            self._set_part_shape(i)
 
     def _levers(self) -> np.ndarray:
         """(6,) for joint k, a bound on the distance from joint k's origin to any point riding on it."""
@@ -357,10 +364,9 @@ class CellCollision:
         """
         Q = np.asarray(q_knots, dtype=float).reshape(-1, 6)
         F = np.asarray(fractions, dtype=float).reshape(-1)
-        groups = self._queries[bool(tip_may_enter_object)]
-        own_of = self._own_of
+        c = self.min_clearance_m
         best = [Clearance(move, np.inf, 0.0, "", "", "cell", 0), Clearance(move, np.inf, 0.0, "", "", "arm", 0)]
-        if not groups:
+        if not self._pair_on[bool(tip_may_enter_object)].any():
             return self._summary(best, 0)
         if flange_poses is None and len(Q) > 1:
             # A joint path in pieces of at most _PIECE_RAD, so that the bounds follow the arm's reach as it goes.
@@ -385,78 +391,37 @@ class CellCollision:
                 fg = self._flange_groups
                 piece[:, fg] = np.minimum(piece[:, fg], travel[:, None] + turn[:, None] * self._flange_arms[None, :])
             B[1:] = np.cumsum(piece, axis=0)
-        # Plain Python from here: the loop runs a few hundred times per trajectory, on scalars.
-        rows = B.T.tolist()
-        Fl = F.tolist()
-        G = len(rows)
-        due = [math.inf] * G
-        last = [0.0] * G
-        data_of: list = [None] * G
-        for g, gd, res, ks, own in groups:
-            due[g] = 0.0
-            data_of[g] = (gd, res, own, ks)
-        model, data, gm, c = self.pin_model, self.pin_data, self.geom_model, self.min_clearance_m
-        compute = pin.computeDistances
-        inf = math.inf
-        end_t = float(N - 1)
-        seen: list[tuple[float, float] | None] = [None] * G  # per group: last distance, bound there
-        n = n_eval = 0
-        active = [g for g, *_ in groups]  # the groups still to be measured along this move
-        while active:
-            t = min(due[g] for g in active)
-            if not t <= end_t:
-                break
-            k = min(int(t), N - 2) if N > 1 else 0
-            u = t - k
-            q = Q[k] + u * V[k] if N > 1 else Q[0]
-            n += 1
-            finished = False
-            for g in active:
-                # Due now, or in the last fifth of its step: measured together, fewer configurations.
-                dg = due[g]
-                if dg - t > 0.2 * (dg - last[g]):
-                    continue
-                gd, res, own, ks = data_of[g]
+        # Where to ask coal (conservative advancement on lower bounds, compiled), then coal at the records
+        # that can matter, nearest first: a record whose bound is above the clearance and above the least
+        # distance coal has found for its kind (the cell, the arm's own) cannot change the report.
+        cfg_t, rec_cfg, rec_pair, rec_lb = ik_kernels.schedule_checks(
+            np.ascontiguousarray(Q), np.ascontiguousarray(B.T), self._placements, self._p_joint, self._p_T,
+            self._p_kind, self._p_axis, self._p_half, self._p_radius, self._p_h, self._pair_a, self._pair_b,
+            self._pair_on[bool(tip_may_enter_object)], self._g_ptr, self._g_pairs, c)
+        model, data, gm, gd = self.pin_model, self.pin_data, self.geom_model, self.geom_data
+        placed = -1
+        n_eval = 0
+        own = self._own_i[rec_pair]
+        for kind in (0, 1):
+            sel = np.flatnonzero(own == kind)
+            order = sel[np.argsort(rec_lb[sel], kind="stable")]
+            for lb, ci, p in zip(rec_lb[order].tolist(), rec_cfg[order].tolist(), rec_pair[order].tolist(),
+                                 strict=True):
+                if lb > c and lb > best[kind].distance_m:
+                    break
+                t = float(cfg_t[ci])
+                k = min(int(t), N - 2) if N > 1 else 0
+                u = t - k
+                if ci != placed:
+                    pin.updateGeometryPlacements(model, data, gm, gd, Q[k] + u * V[k] if N > 1 else Q[0])
+                    placed = ci
                 n_eval += 1
-                i = compute(model, data, gm, gd, q)
-                d = res[i].min_distance
-                if own < 0:
-                    # The cell's pairs and the arm's own in one query: the closest of each kind apart.
-                    for p in ks:
-                        dp = res[p].min_distance
-                        if dp < best[own_of[p]].distance_m:
-                            frac = Fl[k] + u * (Fl[k + 1] - Fl[k]) if N > 1 else Fl[0]
-                            best[own_of[p]] = self._clearance(move, dp, frac, p)
-                elif d < best[own].distance_m:
-                    frac = Fl[k] + u * (Fl[k + 1] - Fl[k]) if N > 1 else Fl[0]
-                    best[own] = self._clearance(move, d, frac, i)
-                # Measured again where the group's parts may have used up the gap above the clearance.
-                row = rows[g]
-                b_now = row[k] + u * (row[k + 1] - row[k]) if N > 1 else row[0]
-                target = b_now + max(c, d - c)
-                last[g] = t
-                seen[g] = (d, b_now)
-                if target >= row[-1]:
-                    due[g] = inf
-                    finished = True
-                else:
-                    j = bisect.bisect_right(row, target) - 1
-                    due[g] = j + (target - row[j]) / (row[j + 1] - row[j])
-            if finished:
-                active = [g for g in active if due[g] != inf]
-        # The closest approach reported is the closest measured. A group last measured far away may have come
-        # nearer than that by the end (a plunge towards the object): those are measured at the end too.
-        for g, gd, res, ks, own in groups:
-            reach = seen[g][0] - (rows[g][-1] - seen[g][1]) if seen[g] is not None else math.inf
-            if reach < (max(best[0].distance_m, best[1].distance_m) if own < 0 else best[own].distance_m):
-                n_eval += 1
-                compute(model, data, gm, gd, Q[-1])
-                for p in ks:
-                    dp = res[p].min_distance
-                    if dp < best[own_of[p]].distance_m:
-                        best[own_of[p]] = self._clearance(move, dp, Fl[-1], p)
+                d = pin.computeDistance(gm, gd, p).min_distance
+                if d < best[kind].distance_m:
+                    frac = F[k] + u * (F[k + 1] - F[k]) if N > 1 else F[0]
+                    best[kind] = self._clearance(move, d, frac, p)
         self.n_evaluations += n_eval
-        return self._summary(best, n)
+        return self._summary(best, len(cfg_t))
 
     def _summary(self, best: list[Clearance], n_checked: int) -> Clearance:
         """The move's closest approach (the nearer of the cell's and the arm's own), with both attached."""

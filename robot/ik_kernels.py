@@ -1,7 +1,8 @@
 """Compiled kernels of the UR kinematics over many samples: the batched FK and the closed-form IK followed
 along a path, for the checks before a cut and the simulator's motions (:class:`robot.kinematics.URKinematics`
-calls them), and the joint frames along a joint path for the collision check's motion bounds
-(:mod:`robot.collision`).
+calls them), and for the collision check (:mod:`robot.collision`) the joint frames along a joint path for
+its motion bounds and the conservative advancement along a move on lower bounds of the parts' distances
+(capsules, boxes, a half-space), which picks the configurations and pairs coal is asked about.
 
 Why compiled: a path is tens to hundreds of poses, each a handful of 4x4 products and trigonometric calls;
 as numpy over small arrays most of the time was per-call overhead. Each kernel is plain loops over scalars
@@ -333,6 +334,306 @@ def path_bounds(Q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, p
     return out
 
 
+#: Part kinds of the lower bounds (:func:`pair_lower_bound`): a capsule (a segment with a radius), a box, a
+#: half-space (below the top face of its box), a cylinder (a segment with a radius, flat ends).
+SEGMENT, BOX, HALFSPACE, CYLINDER = 0, 1, 2, 3
+#: Taken off every lower bound (m): coal's iterative distances (GJK) are within about 1e-6 m of exact.
+_LB_SLACK_M = 1e-5
+#: Golden-section steps of the search along a segment for its point nearest a box.
+_GOLDEN_STEPS = 18
+
+
+@numba.njit(cache=True, nogil=True)
+def _seg_seg(S: np.ndarray) -> float:
+    """Distance (m) between the segments ``S[0]``-``S[1]`` and ``S[2]``-``S[3]`` (rows of the scratch ``S``
+    (8, 3)), by the clamped parameters of their closest points, which go to ``S[4]`` and ``S[5]``."""
+    aa = ee = f = cc = bb = 0.0
+    for i in range(3):
+        d1, d2, r = S[1, i] - S[0, i], S[3, i] - S[2, i], S[0, i] - S[2, i]
+        aa += d1 * d1
+        ee += d2 * d2
+        f += d2 * r
+        cc += d1 * r
+        bb += d1 * d2
+    if aa <= 1e-18 and ee <= 1e-18:
+        s = t = 0.0
+    elif aa <= 1e-18:
+        s = 0.0
+        t = min(1.0, max(0.0, f / ee))
+    elif ee <= 1e-18:
+        t = 0.0
+        s = min(1.0, max(0.0, -cc / aa))
+    else:
+        den = aa * ee - bb * bb
+        s = min(1.0, max(0.0, (bb * f - cc * ee) / den)) if den > 1e-18 else 0.0
+        t = (bb * s + f) / ee
+        if t < 0.0:
+            t = 0.0
+            s = min(1.0, max(0.0, -cc / aa))
+        elif t > 1.0:
+            t = 1.0
+            s = min(1.0, max(0.0, (bb - cc) / aa))
+    g = 0.0
+    for i in range(3):
+        S[4, i] = S[0, i] + s * (S[1, i] - S[0, i])
+        S[5, i] = S[2, i] + t * (S[3, i] - S[2, i])
+        x = S[4, i] - S[5, i]
+        g += x * x
+    return math.sqrt(g)
+
+
+@numba.njit(cache=True, nogil=True)
+def _box_gap2(h: np.ndarray, s: float, S: np.ndarray) -> float:
+    """Squared distance from the point ``S[6] + s (S[7] - S[6])`` (box frame) to the box of half extents
+    ``h`` (3,) centred at the origin."""
+    g = 0.0
+    for i in range(3):
+        o = abs(S[6, i] + s * (S[7, i] - S[6, i])) - h[i]
+        if o > 0.0:
+            g += o * o
+    return g
+
+
+@numba.njit(cache=True, nogil=True)
+def _seg_box_direction(W: np.ndarray, h: np.ndarray, S: np.ndarray) -> bool:
+    """The unit direction (base frame, into ``S[4]``) from the box of half extents ``h`` (3,) at the pose
+    ``W`` (4, 4) to the segment ``S[0]``-``S[1]`` (base frame), through the segment's point nearest the box
+    (a golden-section search on the squared distance, convex along the segment, and its two ends); False
+    where that point is in the box (no direction separates them)."""
+    for i in range(3):
+        S[6, i] = W[0, i] * (S[0, 0] - W[0, 3]) + W[1, i] * (S[0, 1] - W[1, 3]) + W[2, i] * (S[0, 2] - W[2, 3])
+        S[7, i] = W[0, i] * (S[1, 0] - W[0, 3]) + W[1, i] * (S[1, 1] - W[1, 3]) + W[2, i] * (S[1, 2] - W[2, 3])
+    inv_phi = 0.6180339887498949
+    lo, hi = 0.0, 1.0
+    x1, x2 = hi - inv_phi, inv_phi
+    f1, f2 = _box_gap2(h, x1, S), _box_gap2(h, x2, S)
+    for _ in range(_GOLDEN_STEPS):
+        if f1 <= f2:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - inv_phi * (hi - lo)
+            f1 = _box_gap2(h, x1, S)
+        else:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + inv_phi * (hi - lo)
+            f2 = _box_gap2(h, x2, S)
+    s, best = (x1, f1) if f1 <= f2 else (x2, f2)
+    for s_end in (0.0, 1.0):
+        g = _box_gap2(h, s_end, S)
+        if g < best:
+            s, best = s_end, g
+    if best < 1e-24:
+        return False
+    norm = math.sqrt(best)
+    for j in range(3):
+        S[4, j] = 0.0
+    for i in range(3):
+        x = S[6, i] + s * (S[7, i] - S[6, i])
+        o = (x - min(h[i], max(-h[i], x))) / norm
+        for j in range(3):
+            S[4, j] += W[j, i] * o
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _extent(Wp: np.ndarray, k: int, half: float, radius: float, h: np.ndarray, kind: int,
+            n0: float, n1: float, n2: float) -> float:
+    """How far the part at the pose ``Wp`` (4, 4) reaches from its centre along the unit direction n (m):
+    a capsule's segment (half-length ``half`` along local axis ``k``) plus its radius, a cylinder's plus its
+    end disc's, a box's half extents ``h`` (3,) along its axes."""
+    if kind == BOX:
+        e = 0.0
+        for i in range(3):
+            e += h[i] * abs(n0 * Wp[0, i] + n1 * Wp[1, i] + n2 * Wp[2, i])
+        return e
+    nu = abs(n0 * Wp[0, k] + n1 * Wp[1, k] + n2 * Wp[2, k])
+    # A cylinder's farthest point is on its end's rim, a capsule's on its end sphere.
+    return half * nu + radius * (math.sqrt(max(0.0, 1.0 - nu * nu)) if kind == CYLINDER else 1.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _gap(a: int, b: int, W: np.ndarray, kind: np.ndarray, axis: np.ndarray, half: np.ndarray, radius: np.ndarray,
+         h: np.ndarray, n0: float, n1: float, n2: float) -> float:
+    """The gap (m) between parts ``a`` and ``b`` projected on the unit direction n (pointing from b to a): a
+    lower bound of their distance for any n (the separating-plane argument)."""
+    Wa, Wb = W[a], W[b]
+    ca = n0 * Wa[0, 3] + n1 * Wa[1, 3] + n2 * Wa[2, 3]
+    cb = n0 * Wb[0, 3] + n1 * Wb[1, 3] + n2 * Wb[2, 3]
+    return (ca - _extent(Wa, axis[a], half[a], radius[a], h[a], kind[a], n0, n1, n2)
+            - cb - _extent(Wb, axis[b], half[b], radius[b], h[b], kind[b], n0, n1, n2))
+
+
+@numba.njit(cache=True, nogil=True)
+def part_poses(q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, part_T: np.ndarray,
+               F: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (P, 4, 4) := every part's pose in the base frame at joints ``q`` (6,) rad: its joint's frame
+    (:func:`_joint_frames`, into ``F`` (6, 4, 4); joint 0 the base) times ``part_T`` (P, 4, 4)."""
+    _joint_frames(q, placements, F)
+    for p in range(part_joint.shape[0]):
+        j = part_joint[p]
+        if j == 0:
+            out[p] = part_T[p]
+        else:
+            _mul(F[j - 1], part_T[p], out[p])
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_ends(Wp: np.ndarray, k: int, half: float, S: np.ndarray, row: int) -> None:
+    """``S[row]``, ``S[row + 1]`` := the ends of the segment of half-length ``half`` along the local axis
+    ``k`` of the pose ``Wp`` (4, 4)."""
+    for i in range(3):
+        S[row, i] = Wp[i, 3] - half * Wp[i, k]
+        S[row + 1, i] = Wp[i, 3] + half * Wp[i, k]
+
+
+@numba.njit(cache=True, nogil=True)
+def pair_lower_bound(a: int, b: int, W: np.ndarray, kind: np.ndarray, axis: np.ndarray, half: np.ndarray,
+                     radius: np.ndarray, h: np.ndarray, S: np.ndarray) -> float:
+    """A lower bound (m) on coal's distance between parts ``a`` and ``b`` at their poses ``W`` (P, 4, 4),
+    base frame; ``S`` (8, 3) scratch.
+
+    Each part lies inside the capsule of ``radius[p]`` around the segment of half-length ``half[p]`` along
+    its local axis ``axis[p]`` (a capsule itself, a cylinder, a box's longest axis with its cross-section's
+    half diagonal); a box is also itself (half extents ``h[p]`` (3,)); a half-space is everything below its
+    local z = ``h[p, 2]``. Against a half-space: the height of the other part's lowest point. Otherwise the
+    gap of the two parts' own shapes projected on one direction (:func:`_gap`): from the nearest points of
+    the two capsules' segments, or of a box and the other part's segment (of two boxes, the thinner one's);
+    for two capsules also the segments' distance minus the radii. Less ``_LB_SLACK_M``; negative or -inf
+    where the parts may touch."""
+    ka, kb = kind[a], kind[b]
+    if ka == HALFSPACE or kb == HALFSPACE:
+        H, X = (a, b) if ka == HALFSPACE else (b, a)
+        Wh, Wx = W[H], W[X]
+        n0, n1, n2 = Wh[0, 2], Wh[1, 2], Wh[2, 2]
+        top = n0 * Wh[0, 3] + n1 * Wh[1, 3] + n2 * Wh[2, 3] + h[H, 2]
+        low = (n0 * Wx[0, 3] + n1 * Wx[1, 3] + n2 * Wx[2, 3]
+               - _extent(Wx, axis[X], half[X], radius[X], h[X], kind[X], n0, n1, n2))
+        return low - top - _LB_SLACK_M
+    if ka == BOX or kb == BOX:
+        if ka == BOX and (kb != BOX or radius[a] >= radius[b]):
+            Bx, X = a, b
+        else:
+            Bx, X = b, a
+        _segment_ends(W[X], axis[X], half[X], S, 0)
+        if not _seg_box_direction(W[Bx], h[Bx], S):
+            return -np.inf
+        return _gap(X, Bx, W, kind, axis, half, radius, h, S[4, 0], S[4, 1], S[4, 2]) - _LB_SLACK_M
+    _segment_ends(W[a], axis[a], half[a], S, 0)
+    _segment_ends(W[b], axis[b], half[b], S, 2)
+    dist = _seg_seg(S)
+    lb = dist - radius[a] - radius[b]
+    if dist > 1e-12 and (ka == CYLINDER or kb == CYLINDER):
+        n0, n1, n2 = (S[4, 0] - S[5, 0]) / dist, (S[4, 1] - S[5, 1]) / dist, (S[4, 2] - S[5, 2]) / dist
+        lb = max(lb, _gap(a, b, W, kind, axis, half, radius, h, n0, n1, n2))
+    return lb - _LB_SLACK_M
+
+
+@numba.njit(cache=True, nogil=True)
+def schedule_checks(Q: np.ndarray, Bt: np.ndarray, placements: np.ndarray, part_joint: np.ndarray,
+                    part_T: np.ndarray, kind: np.ndarray, axis: np.ndarray, half: np.ndarray, radius: np.ndarray,
+                    h: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray, pair_on: np.ndarray, g_ptr: np.ndarray,
+                    g_pairs: np.ndarray, clearance_m: float):
+    """The configurations and pairs along the joint path through ``Q`` (N, 6) rad (straight between knots)
+    at which the distance is to be known, by conservative advancement on lower bounds of it.
+
+    Each group g of pairs (``g_pairs[g_ptr[g]:g_ptr[g + 1]]``, those with ``pair_on``) is looked at where
+    its parts may have come ``max(clearance_m, gap)`` closer since it was last looked at, gap being its
+    pairs' least :func:`pair_lower_bound` minus ``clearance_m``; ``Bt`` (G, N) m is how far the group's
+    moving part may have moved against the other side from the first knot to each knot (nondecreasing).
+    Groups due within the last fifth of their step are looked at together. Every group is looked at at the
+    path's end too. As the bound is never above the distance, nothing comes within ``clearance_m``
+    unseen between two looks, and the looks are at least as dense as the distances themselves would ask.
+
+    Returns (``t`` (C,) the configurations as knot-index parameters: knot k + u is ``Q[k] + u (Q[k + 1] -
+    Q[k])``; per record (R,): its configuration index, its pair and that pair's lower bound (m))."""
+    N = Q.shape[0]
+    G = g_ptr.shape[0] - 1
+    P = part_joint.shape[0]
+    cap = 256
+    cfg_t = np.empty(cap)
+    rcap = 1024
+    rec_cfg = np.empty(rcap, dtype=np.int64)
+    rec_pair = np.empty(rcap, dtype=np.int64)
+    rec_lb = np.empty(rcap)
+    F = np.empty((6, 4, 4))
+    W = np.empty((P, 4, 4))
+    S = np.empty((8, 3))
+    q = np.empty(6)
+    due = np.full(G, np.inf)
+    last = np.zeros(G)
+    active = np.zeros(G, dtype=np.bool_)
+    for g in range(G):
+        for m in range(g_ptr[g], g_ptr[g + 1]):
+            if pair_on[g_pairs[m]]:
+                active[g] = True
+        if active[g]:
+            due[g] = 0.0
+    measured = active.copy()
+    end_t = float(N - 1)
+    n_cfg = 0
+    n_rec = 0
+    while True:
+        t = np.inf
+        for g in range(G):
+            if active[g] and due[g] < t:
+                t = due[g]
+        at_end = not t <= end_t
+        if at_end:
+            # Every group once more at the path's end (where a plunge comes closest).
+            t = end_t
+        k = min(int(t), N - 2) if N > 1 else 0
+        u = t - k
+        for j in range(6):
+            q[j] = Q[k, j] + u * (Q[k + 1, j] - Q[k, j]) if N > 1 else Q[0, j]
+        part_poses(q, placements, part_joint, part_T, F, W)
+        if n_cfg == cap:
+            cap *= 2
+            grown = np.empty(cap)
+            grown[:n_cfg] = cfg_t[:n_cfg]
+            cfg_t = grown
+        cfg_t[n_cfg] = t
+        for g in range(G):
+            if at_end:
+                if not measured[g]:
+                    continue
+            elif not active[g] or due[g] - t > 0.2 * (due[g] - last[g]):
+                continue
+            d = np.inf
+            for m in range(g_ptr[g], g_ptr[g + 1]):
+                p = g_pairs[m]
+                if not pair_on[p]:
+                    continue
+                lb = pair_lower_bound(pair_a[p], pair_b[p], W, kind, axis, half, radius, h, S)
+                if n_rec == rcap:
+                    rcap *= 2
+                    gc = np.empty(rcap, dtype=np.int64)
+                    gp = np.empty(rcap, dtype=np.int64)
+                    gl = np.empty(rcap)
+                    gc[:n_rec] = rec_cfg[:n_rec]
+                    gp[:n_rec] = rec_pair[:n_rec]
+                    gl[:n_rec] = rec_lb[:n_rec]
+                    rec_cfg, rec_pair, rec_lb = gc, gp, gl
+                rec_cfg[n_rec] = n_cfg
+                rec_pair[n_rec] = p
+                rec_lb[n_rec] = lb
+                n_rec += 1
+                d = min(d, lb)
+            if at_end:
+                continue
+            b_now = Bt[g, k] + u * (Bt[g, k + 1] - Bt[g, k]) if N > 1 else Bt[g, 0]
+            target = b_now + max(clearance_m, d - clearance_m)
+            last[g] = t
+            if target >= Bt[g, N - 1]:
+                due[g] = np.inf
+                active[g] = False
+            else:
+                j = np.searchsorted(Bt[g], target, side="right") - 1
+                due[g] = j + (target - Bt[g, j]) / (Bt[g, j + 1] - Bt[g, j])
+        n_cfg += 1
+        if at_end:
+            break
+    return cfg_t[:n_cfg].copy(), rec_cfg[:n_rec].copy(), rec_pair[:n_rec].copy(), rec_lb[:n_rec].copy()
+
+
 _warm = False
 
 
@@ -354,4 +655,10 @@ def warm_up() -> None:
               np.zeros(8, dtype=np.bool_), np.zeros((10, 4, 4)), np.zeros((8, 4, 4)))
     path_bounds(np.vstack((q, q)), np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)),
                 np.zeros(1), np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)))
+    # Three parts on joint 6 (a segment, a box, a half-space) and their three pairs, in one group.
+    kind = np.array([CYLINDER, BOX, HALFSPACE])
+    schedule_checks(np.vstack((q, q)), np.zeros((1, 2)), np.ascontiguousarray(np.tile(eye, (6, 1, 1))),
+                    np.array([6, 0, 0]), np.ascontiguousarray(np.tile(eye, (3, 1, 1))), kind, np.array([2, 0, 2]),
+                    np.full(3, 0.1), np.full(3, 0.01), np.full((3, 3), 0.1), np.array([0, 0, 1]), np.array([1, 2, 2]),
+                    np.ones(3, dtype=np.bool_), np.array([0, 3]), np.array([0, 1, 2]), 0.01)
     _warm = True

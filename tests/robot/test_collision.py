@@ -6,6 +6,7 @@ import pinocchio as pin
 import pytest
 
 from deftrack.core.transforms import look_at, make_transform
+from robot import ik_kernels
 from robot.cell_geometry import arm_parts, cell_parts
 from robot.collision import CellCollision
 from robot.config import ObstacleConfig, RobotConfig, SafetyConfig, TrajectoryConfig
@@ -248,3 +249,33 @@ def test_motion_bounds_along_a_joint_path_hold_and_follow_the_arms_reach(kin):
                 moved[g] = max(moved[g], float(np.linalg.norm(here - start[g], axis=1).max()))
         assert np.all(moved <= bound + 1e-9), (moved - bound).max()
     assert np.mean(tighter) < 0.9, np.mean(tighter)
+
+
+@pytest.mark.parametrize("camera", ["eye_to_hand", "eye_in_hand"])
+def test_lower_bounds_never_exceed_coals_distance(kin, camera):
+    """The compiled lower bounds that decide where coal is asked (capsules, cylinders, boxes, the table's
+    half-space) are never above coal's distance for any checked pair, at 1500 random configurations, and
+    are tight where the shapes allow it (capsule to capsule, to a box and to the table: within 0.1 mm)."""
+    obstacles = (ObstacleConfig(name="crate", center_m=(0.3, 0.3, 0.1), size_m=(0.2, 0.1, 0.2), yaw_deg=30.0),
+                 ObstacleConfig(name="post", shape="cylinder", center_m=(-0.3, 0.3, 0.2), size_m=(0.08, 0.08, 0.4)))
+    safety = SafetyConfig(camera_mount_xy_m=(0.28, 0.0), obstacles=obstacles)
+    cell = ({"T_base_camera": look_at(np.array([0.28, 0.0, 0.8]), np.array([0.45, 0.0, 0.0]), DOWN)}
+            if camera == "eye_to_hand" else {"T_flange_camera": make_transform(np.eye(3), [0.0, 0.07, 0.03])})
+    cc = _collision(kin, safety, object_box_m=(np.array([0.35, -0.1, 0.0]), np.array([0.55, 0.1, 0.04])), **cell)
+    kinds = {cc.parts[a].kind for a, b in cc.pairs} | {cc.parts[b].kind for a, b in cc.pairs}
+    assert kinds == {"capsule", "cylinder", "box", "halfspace"}
+    rng = np.random.default_rng(11)
+    F, W, S = np.empty((6, 4, 4)), np.empty((len(cc.parts), 4, 4)), np.empty((8, 3))
+    worst, tight = -np.inf, 0.0
+    for _ in range(1500):
+        q = Q_START + rng.uniform(-2.0, 2.0, 6)
+        d = cc.distances(q)
+        ik_kernels.part_poses(q, cc._placements, cc._p_joint, cc._p_T, F, W)
+        for k, (a, b) in enumerate(cc.pairs):
+            lb = ik_kernels.pair_lower_bound(a, b, W, cc._p_kind, cc._p_axis, cc._p_half, cc._p_radius, cc._p_h, S)
+            worst = max(worst, lb - d[k])
+            if d[k] > 0 and {cc.parts[a].kind, cc.parts[b].kind} <= {"capsule", "box", "halfspace"} \
+                    and "capsule" in (cc.parts[a].kind, cc.parts[b].kind):
+                tight = max(tight, d[k] - lb)
+    assert worst <= 0.0, worst
+    assert tight < 1e-4, tight
