@@ -368,45 +368,27 @@ class CellCollision:
         best = [Clearance(move, np.inf, 0.0, "", "", "cell", 0), Clearance(move, np.inf, 0.0, "", "", "arm", 0)]
         if not self._pair_on[bool(tip_may_enter_object)].any():
             return self._summary(best, 0)
-        if flange_poses is None and len(Q) > 1:
-            # A joint path in pieces of at most _PIECE_RAD, so that the bounds follow the arm's reach as it goes.
-            pieces = np.maximum(1, np.ceil(np.abs(np.diff(Q, axis=0)).max(axis=1) / _PIECE_RAD)).astype(int)
-            if pieces.max() > 1:
-                seg = np.repeat(np.arange(len(pieces)), pieces)
-                u = (np.arange(len(seg)) - np.repeat(np.cumsum(pieces) - pieces, pieces) + 1) / pieces[seg]
-                Q = np.vstack([Q[:1], Q[seg] + u[:, None] * (Q[seg + 1] - Q[seg])])
-                F = np.concatenate([F[:1], F[seg] + u * (F[seg + 1] - F[seg])])
+        flange = (np.zeros((0, 4, 4)) if flange_poses is None
+                  else np.ascontiguousarray(flange_poses, dtype=float).reshape(len(Q), 4, 4))
+        Q, F, Bt = ik_kernels.move_bounds(
+            np.ascontiguousarray(Q), np.ascontiguousarray(F), flange, _PIECE_RAD, self._placements, self._g_joint,
+            self._g_centre, self._g_radius, self._g_mask, self._group_lever, self._flange_groups, self._flange_arms)
         N = len(Q)
         V = np.diff(Q, axis=0)
-        # Per group, how far its moving part may have moved against the other since the first knot (m).
-        B = np.zeros((N, len(self._groups)))
-        if N > 1:
-            piece = self._path_bounds(Q)
-            if flange_poses is not None:
-                Tf = np.asarray(flange_poses, dtype=float).reshape(N, 4, 4)
-                travel = np.linalg.norm(np.diff(Tf[:, :3, 3], axis=0), axis=1)
-                Rrel = np.einsum("nji,njk->nik", Tf[:-1, :3, :3], Tf[1:, :3, :3])
-                turn = np.arccos(np.clip(0.5 * (np.trace(Rrel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
-                # Both bound the piece: the smaller holds.
-                fg = self._flange_groups
-                piece[:, fg] = np.minimum(piece[:, fg], travel[:, None] + turn[:, None] * self._flange_arms[None, :])
-            B[1:] = np.cumsum(piece, axis=0)
         # Where to ask coal (conservative advancement on lower bounds, compiled), then coal at the records
         # that can matter, nearest first: a record whose bound is above the clearance and above the least
         # distance coal has found for its kind (the cell, the arm's own) cannot change the report.
-        cfg_t, rec_cfg, rec_pair, rec_lb = ik_kernels.schedule_checks(
-            np.ascontiguousarray(Q), np.ascontiguousarray(B.T), self._placements, self._p_joint, self._p_T,
-            self._p_kind, self._p_axis, self._p_half, self._p_radius, self._p_h, self._pair_a, self._pair_b,
-            self._pair_on[bool(tip_may_enter_object)], self._g_ptr, self._g_pairs, c)
+        cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = ik_kernels.schedule_checks(
+            Q, Bt, self._placements, self._p_joint, self._p_T, self._p_kind, self._p_axis, self._p_half,
+            self._p_radius, self._p_h, self._pair_a, self._pair_b, self._pair_on[bool(tip_may_enter_object)],
+            self._own_i, self._g_ptr, self._g_pairs, c)
         model, data, gm, gd = self.pin_model, self.pin_data, self.geom_model, self.geom_data
         placed = -1
         n_eval = 0
-        own = self._own_i[rec_pair]
-        for kind in (0, 1):
-            sel = np.flatnonzero(own == kind)
-            order = sel[np.argsort(rec_lb[sel], kind="stable")]
-            for lb, ci, p in zip(rec_lb[order].tolist(), rec_cfg[order].tolist(), rec_pair[order].tolist(),
-                                 strict=True):
+        lbs, cfgs, prs = rec_lb.tolist(), rec_cfg.tolist(), rec_pair.tolist()
+        for kind, (lo, hi) in enumerate(((0, n_cell), (n_cell, len(lbs)))):
+            for r in range(lo, hi):
+                lb, ci, p = lbs[r], cfgs[r], prs[r]
                 if lb > c and lb > best[kind].distance_m:
                     break
                 t = float(cfg_t[ci])

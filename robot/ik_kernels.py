@@ -334,6 +334,69 @@ def path_bounds(Q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, p
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def move_bounds(Q_knots: np.ndarray, F_knots: np.ndarray, T_flange: np.ndarray, piece_rad: float,
+                placements: np.ndarray, part_joint: np.ndarray, part_centre: np.ndarray, part_radius: np.ndarray,
+                joints: np.ndarray, lever: np.ndarray, flange_groups: np.ndarray, flange_arms: np.ndarray):
+    """The joint path of one move and, per group, how far its moving part may have moved along it.
+
+    Q_knots : (N, 6) rad, straight in joint space between knots; F_knots (N,) their fractions of the move.
+    T_flange: (N, 4, 4) ``T_base_flange`` at the knots of a linear move (the controller drives the flange
+              straight between them), (0, 4, 4) for a joint move, whose knots are split into pieces of at
+              most ``piece_rad`` per joint (so that the bounds follow the arm's reach as it goes).
+    The per-piece bounds are :func:`path_bounds` (the other arguments); for a linear move the groups
+    ``flange_groups`` (parts on the last link against the cell) are also bounded by the flange's travel plus
+    its turn times their ``flange_arms`` (m), the smaller holding.
+
+    Returns (Q (M, 6) rad, F (M,), Bt (G, M) m: from the first knot to each, cumulated)."""
+    n = Q_knots.shape[0]
+    linear = T_flange.shape[0] > 0
+    counts = np.ones(max(n - 1, 0), dtype=np.int64)
+    if not linear:
+        for r in range(n - 1):
+            lead = 0.0
+            for j in range(6):
+                lead = max(lead, abs(Q_knots[r + 1, j] - Q_knots[r, j]))
+            counts[r] = max(1, int(math.ceil(lead / piece_rad)))
+    m = 1 + int(counts.sum())
+    Q = np.empty((m, 6))
+    F = np.empty(m)
+    Q[0] = Q_knots[0]
+    F[0] = F_knots[0]
+    at = 1
+    for r in range(n - 1):
+        c = counts[r]
+        for i in range(1, c + 1):
+            u = i / c
+            for j in range(6):
+                Q[at, j] = Q_knots[r, j] + u * (Q_knots[r + 1, j] - Q_knots[r, j])
+            F[at] = F_knots[r] + u * (F_knots[r + 1] - F_knots[r])
+            at += 1
+    G = part_joint.shape[0]
+    Bt = np.zeros((G, m))
+    if m < 2:
+        return Q, F, Bt
+    piece = path_bounds(Q, placements, part_joint, part_centre, part_radius, joints, lever)
+    if linear:
+        for r in range(m - 1):
+            A, B = T_flange[r], T_flange[r + 1]
+            dx, dy, dz = B[0, 3] - A[0, 3], B[1, 3] - A[1, 3], B[2, 3] - A[2, 3]
+            travel = math.sqrt(dx * dx + dy * dy + dz * dz)
+            tr = 0.0
+            for i in range(3):
+                tr += A[0, i] * B[0, i] + A[1, i] * B[1, i] + A[2, i] * B[2, i]
+            turn = math.acos(min(1.0, max(-1.0, 0.5 * (tr - 1.0))))
+            for f in range(flange_groups.shape[0]):
+                g = flange_groups[f]
+                piece[r, g] = min(piece[r, g], travel + turn * flange_arms[f])
+    for g in range(G):
+        total = 0.0
+        for r in range(m - 1):
+            total += piece[r, g]
+            Bt[g, r + 1] = total
+    return Q, F, Bt
+
+
 #: Part kinds of the lower bounds (:func:`pair_lower_bound`): a capsule (a segment with a radius), a box, a
 #: half-space (below the top face of its box), a cylinder (a segment with a radius, flat ends).
 SEGMENT, BOX, HALFSPACE, CYLINDER = 0, 1, 2, 3
@@ -530,8 +593,8 @@ def pair_lower_bound(a: int, b: int, W: np.ndarray, kind: np.ndarray, axis: np.n
 @numba.njit(cache=True, nogil=True)
 def schedule_checks(Q: np.ndarray, Bt: np.ndarray, placements: np.ndarray, part_joint: np.ndarray,
                     part_T: np.ndarray, kind: np.ndarray, axis: np.ndarray, half: np.ndarray, radius: np.ndarray,
-                    h: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray, pair_on: np.ndarray, g_ptr: np.ndarray,
-                    g_pairs: np.ndarray, clearance_m: float):
+                    h: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray, pair_on: np.ndarray, pair_kind: np.ndarray,
+                    g_ptr: np.ndarray, g_pairs: np.ndarray, clearance_m: float):
     """The configurations and pairs along the joint path through ``Q`` (N, 6) rad (straight between knots)
     at which the distance is to be known, by conservative advancement on lower bounds of it.
 
@@ -544,7 +607,9 @@ def schedule_checks(Q: np.ndarray, Bt: np.ndarray, placements: np.ndarray, part_
     unseen between two looks, and the looks are at least as dense as the distances themselves would ask.
 
     Returns (``t`` (C,) the configurations as knot-index parameters: knot k + u is ``Q[k] + u (Q[k + 1] -
-    Q[k])``; per record (R,): its configuration index, its pair and that pair's lower bound (m))."""
+    Q[k])``; per record (R,): its configuration index, its pair and that pair's lower bound (m), the records
+    of the cell's pairs first (``pair_kind`` 0), then the arm's own (1), each by their bound ascending; and
+    how many of the cell's there are)."""
     N = Q.shape[0]
     G = g_ptr.shape[0] - 1
     P = part_joint.shape[0]
@@ -631,7 +696,27 @@ def schedule_checks(Q: np.ndarray, Bt: np.ndarray, placements: np.ndarray, part_
         n_cfg += 1
         if at_end:
             break
-    return cfg_t[:n_cfg].copy(), rec_cfg[:n_rec].copy(), rec_pair[:n_rec].copy(), rec_lb[:n_rec].copy()
+    # The records of each kind (``pair_kind``: 0 the cell, 1 the arm's own), each kind by its bounds, nearest
+    # first: the order coal is asked in.
+    key = np.empty(n_rec)
+    for r in range(n_rec):
+        key[r] = rec_lb[r]
+    order = np.argsort(key, kind="mergesort")
+    sorted_cfg = np.empty(n_rec, dtype=np.int64)
+    sorted_pair = np.empty(n_rec, dtype=np.int64)
+    sorted_lb = np.empty(n_rec)
+    n_cell = 0
+    for r in range(n_rec):
+        if pair_kind[rec_pair[r]] == 0:
+            n_cell += 1
+    at = np.array([0, n_cell])
+    for r in order:
+        kd = pair_kind[rec_pair[r]]
+        sorted_cfg[at[kd]] = rec_cfg[r]
+        sorted_pair[at[kd]] = rec_pair[r]
+        sorted_lb[at[kd]] = rec_lb[r]
+        at[kd] += 1
+    return cfg_t[:n_cfg].copy(), sorted_cfg, sorted_pair, sorted_lb, n_cell
 
 
 _warm = False
@@ -660,5 +745,9 @@ def warm_up() -> None:
     schedule_checks(np.vstack((q, q)), np.zeros((1, 2)), np.ascontiguousarray(np.tile(eye, (6, 1, 1))),
                     np.array([6, 0, 0]), np.ascontiguousarray(np.tile(eye, (3, 1, 1))), kind, np.array([2, 0, 2]),
                     np.full(3, 0.1), np.full(3, 0.01), np.full((3, 3), 0.1), np.array([0, 0, 1]), np.array([1, 2, 2]),
-                    np.ones(3, dtype=np.bool_), np.array([0, 3]), np.array([0, 1, 2]), 0.01)
+                    np.ones(3, dtype=np.bool_), np.array([0, 1, 1]), np.array([0, 3]), np.array([0, 1, 2]), 0.01)
+    for T_flange in (np.zeros((0, 4, 4)), np.ascontiguousarray(np.tile(eye, (2, 1, 1)))):
+        move_bounds(np.vstack((q, q + 0.1)), np.array([0.0, 1.0]), T_flange, 0.05,
+                    np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)), np.zeros(1),
+                    np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)), np.array([0]), np.ones(1))
     _warm = True
