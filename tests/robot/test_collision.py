@@ -279,3 +279,35 @@ def test_lower_bounds_never_exceed_coals_distance(kin, camera):
                 tight = max(tight, d[k] - lb)
     assert worst <= 0.0, worst
     assert tight < 1e-4, tight
+
+
+def test_move_bounds_split_joint_moves_and_bound_linear_moves_by_the_flange(kin):
+    """The compiled move bounds: a joint move split so no joint turns more than 0.05 rad per piece, through
+    its knots, each group's bound the running sum of the per-piece lever-arm bounds; a linear move not
+    split, its last link's parts against the cell bounded by the flange's travel plus its turn times their
+    reach from the flange wherever that is smaller (the same figures, to 1e-12 m, as that formula in numpy)."""
+    cc = _collision(kin, SafetyConfig())
+    args = (cc._placements, cc._g_joint, cc._g_centre, cc._g_radius, cc._g_mask, cc._group_lever,
+            cc._flange_groups, cc._flange_arms)
+    knots = np.array([Q_START, Q_START + [0.3, -0.1, 0.2, 0.0, 0.12, 0.0], Q_START + [0.3, -0.1, 0.2, 0.0, 0.12, 0.01]])
+    Q, F, Bt = ik_kernels.move_bounds(knots, np.array([0.0, 0.7, 1.0]), np.zeros((0, 4, 4)), 0.05, *args)
+    assert len(Q) == 1 + 6 + 1 and np.abs(np.diff(Q, axis=0)).max() <= 0.05 + 1e-15
+    assert np.abs(Q[[0, 6, 7]] - knots).max() < 1e-15 and np.abs(F[[0, 6, 7]] - [0.0, 0.7, 1.0]).max() < 1e-15
+    assert np.array_equal(Bt[:, 0], np.zeros(len(cc._groups)))
+    assert np.abs(Bt[:, 1:].T - np.cumsum(cc._path_bounds(Q), axis=0)).max() < 1e-12
+
+    T0 = kin.fk_tcp(Q_START)
+    T1 = make_transform(T0[:3, :3], T0[:3, 3] + [0.05, -0.04, -0.10])
+    knots, fracs = linear_move_knots(kin, Q_START, T1, 0.004)
+    Tf = kin.fk_batch(knots) @ kin.T_tcp_flange
+    Q, F, Bt = ik_kernels.move_bounds(knots, fracs, np.ascontiguousarray(Tf), 0.05, *args)
+    assert np.array_equal(Q, knots) and np.array_equal(F, fracs)
+    piece = cc._path_bounds(knots)
+    travel = np.linalg.norm(np.diff(Tf[:, :3, 3], axis=0), axis=1)
+    Rrel = np.einsum("nji,njk->nik", Tf[:-1, :3, :3], Tf[1:, :3, :3])
+    turn = np.arccos(np.clip(0.5 * (np.trace(Rrel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
+    fg = cc._flange_groups
+    assert len(fg) > 0
+    piece[:, fg] = np.minimum(piece[:, fg], travel[:, None] + turn[:, None] * cc._flange_arms[None, :])
+    assert np.abs(Bt[:, 1:].T - np.cumsum(piece, axis=0)).max() < 1e-12
+    assert np.all(Bt[fg, -1] < np.cumsum(cc._path_bounds(knots), axis=0)[-1, fg])
