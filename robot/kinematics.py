@@ -132,9 +132,13 @@ class URKinematics:
 
     def signatures(self, Q: np.ndarray) -> list[ConfigSignature]:
         """:meth:`signature` of every row of ``Q`` (M, 6) rad at once (the batched FK)."""
+        return [ConfigSignature(a, b, c) for a, b, c in self.signature_codes(Q).tolist()]
+
+    def signature_codes(self, Q: np.ndarray) -> np.ndarray:
+        """(M, 3) int: the shoulder, elbow and wrist signs (+-1) of :meth:`signatures` for ``Q`` (M, 6) rad."""
         Q = np.asarray(Q, dtype=float).reshape(-1, 6)
         if not len(Q):
-            return []
+            return np.zeros((0, 3), dtype=int)
         T = self.fk_batch(Q) @ self.T_tcp_flange
         p05 = T[:, :3, 3] - self._d[5] * T[:, :3, 2]
         x = Q[:, 0] - np.arctan2(p05[:, 1], p05[:, 0]) - math.pi / 2
@@ -142,7 +146,7 @@ class URKinematics:
         shoulder = np.where(w >= 0, 1, -1)
         elbow = np.where(np.sin(Q[:, 2]) >= 0, 1, -1)
         wrist = np.where(np.sin(Q[:, 4]) >= 0, 1, -1)
-        return [ConfigSignature(int(a), int(b), int(c)) for a, b, c in zip(shoulder, elbow, wrist, strict=True)]
+        return np.column_stack([shoulder, elbow, wrist])
 
     # ----------------------------------------------------------------------------------- inverse
     def refine(self, T_base_tcp: np.ndarray, q: np.ndarray, iterations: int = 10,

@@ -34,13 +34,31 @@ class ReachSample:
     step_joint: int = 0
 
 
-def walk_path(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, targets: list[np.ndarray], step_m: float,
-              step_rad: float = 0.05) -> list[list[ReachSample]]:
-    """The samples of the linear moves ``T_from -> targets[0] -> targets[1] -> ...``, one list per target
-    (see :func:`walk_line`), with the IK of all of them solved at once (:meth:`URKinematics.ik_path`, the
-    same joints as sample by sample)."""
-    if not len(targets):
-        return []
+@dataclass
+class WalkedPath:
+    """The samples of linear moves as arrays (S samples in all).
+
+    counts     : samples per move.          d_m  : (S,) distance of each from its move's start (m).
+    poses      : (S, 4, 4) the TCP poses.   Q    : (S, 6) rad the joints (NaN where ``solved`` is False).
+    solved     : (S,) whether the sample has an IK solution inside the limits.
+    step_rad   : (S,) largest joint change from the joints of the last solved sample before it (the start
+                 joints for the first; 0 where not solved).   step_joint : (S,) the joint (0-5) that changes most.
+    """
+
+    counts: list[int]
+    d_m: np.ndarray
+    poses: np.ndarray
+    Q: np.ndarray
+    solved: np.ndarray
+    step_rad: np.ndarray
+    step_joint: np.ndarray
+
+
+def walk_path_arrays(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, targets: list[np.ndarray],
+                     step_m: float, step_rad: float = 0.05) -> WalkedPath:
+    """The samples of the linear moves ``T_from -> targets[0] -> targets[1] -> ...`` (see :func:`walk_line`)
+    as arrays, the IK of all of them solved at once (:meth:`URKinematics.ik_path_arrays`, the same joints as
+    sample by sample) from ``q_from`` (6,) rad."""
     counts, dists, poses = sample_lines(T_from, targets, step_m, step_rad)
     q_from = np.asarray(q_from, dtype=float).reshape(6)
     Q, solved = kin.ik_path_arrays(poses, q_from)
@@ -48,13 +66,23 @@ def walk_path(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, targets
     n = len(Q)
     last = np.maximum.accumulate(np.where(solved, np.arange(n), -1))
     before = np.concatenate([[-1], last[:-1]])
-    dq = np.abs(Q - np.vstack([Q, q_from[None, :]])[before])
-    steps, joints, d_m = dq.max(axis=1).tolist(), dq.argmax(axis=1).tolist(), dists.tolist()
+    dq = np.where(solved[:, None], np.abs(Q - np.vstack([Q, q_from[None, :]])[before]), 0.0)
+    return WalkedPath(counts, dists, poses, Q, solved, dq.max(axis=1), dq.argmax(axis=1))
+
+
+def walk_path(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, targets: list[np.ndarray], step_m: float,
+              step_rad: float = 0.05) -> list[list[ReachSample]]:
+    """The samples of the linear moves ``T_from -> targets[0] -> targets[1] -> ...``, one list per target
+    (see :func:`walk_line`; :func:`walk_path_arrays` as :class:`ReachSample` s)."""
+    if not len(targets):
+        return []
+    w = walk_path_arrays(kin, q_from, T_from, targets, step_m, step_rad)
+    steps, joints, d_m = w.step_rad.tolist(), w.step_joint.tolist(), w.d_m.tolist()
     out: list[list[ReachSample]] = []
     at = 0
-    for count in counts:
-        out.append([ReachSample(d_m[k], poses[k], Q[k], steps[k], joints[k]) if solved[k]
-                    else ReachSample(d_m[k], poses[k], None) for k in range(at, at + count)])
+    for count in w.counts:
+        out.append([ReachSample(d_m[k], w.poses[k], w.Q[k], steps[k], joints[k]) if w.solved[k]
+                    else ReachSample(d_m[k], w.poses[k], None) for k in range(at, at + count)])
         at += count
     return out
 

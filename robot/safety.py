@@ -18,7 +18,7 @@ from robot.collision import CellCollision, Clearance, check_moves
 from robot.config import SafetyConfig, TrajectoryConfig
 from robot.kinematics import ConfigSignature, URKinematics
 from robot.moves import joint_move_target
-from robot.reach import ReachSample, walk_path
+from robot.reach import walk_path_arrays
 from robot.trajectory import Trajectory
 
 #: How many individual failures a check's detail spells out before summarising the rest.
@@ -221,9 +221,11 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
     runs: list[tuple[str, np.ndarray, list[int]]] = []
     T_prev = kin.fk_tcp(q_current)
     finite = np.isfinite(np.asarray(mats, dtype=float).reshape(-1, 4, 4)).all(axis=(1, 2)).tolist()
+    seg_len: dict[int, float] = {}  # the length of the line into each waypoint (m)
     for i, T in enumerate(mats):
         if not finite[i]:
             continue
+        seg_len[i] = float(np.linalg.norm(T[:3, 3] - T_prev[:3, 3]))
         if i in joint_into:
             runs.append(("joint", T_prev, [i]))
         elif runs and runs[-1][0] == "line":
@@ -231,67 +233,93 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
         else:
             runs.append(("line", T_prev, [i]))
         T_prev = T
-    # The runs walked one after the other (each from the joints the last one reached), then the
-    # configuration of every solved sample at once.
+    # The runs walked one after the other (each from the joints the last one reached), every sample's
+    # figures as arrays in motion order: its waypoint, whether it is on a line, its joints (NaN: none), its
+    # step from the joints before and that step's joint, its distance along its line and its pose.
     q_prev = q_current
-    walked_runs = []
+    wp_l, line_l, Q_l, ok_l, step_l, joint_l, d_l, T_l = [], [], [], [], [], [], [], []
     for kind, T_from, wps in runs:
         if kind == "joint":
             i = wps[0]
             q = joint_move_target(kin, mats[i], q_prev)
-            dq = np.zeros(6) if q is None else np.abs(q - q_prev)
-            walked = [[ReachSample(0.0, mats[i], q, float(dq.max()), int(dq.argmax()))]]
+            wp_l.append([i])
+            line_l.append([False])
+            Q_l.append(np.full((1, 6), np.nan) if q is None else q[None, :])
+            ok_l.append([q is not None])
+            step_l.append([0.0])
+            joint_l.append([0])
+            d_l.append([0.0])
+            T_l.append(mats[i][None])
         else:
-            walked = walk_path(kin, q_prev, T_from, [mats[i] for i in wps], safety.segment_check_step_m)
-        walked_runs.append((kind, T_from, wps, walked))
-        solved_here = [s.q for samples in walked for s in samples if s.q is not None]
-        if solved_here:
-            q_prev = solved_here[-1]
-    solved = [s.q for *_, walked in walked_runs for samples in walked for s in samples if s.q is not None]
-    sigs = iter(kin.signatures(np.array([q_current, *solved])))
-    q_prev = q_current
-    sig_prev: ConfigSignature = next(sigs)
-    max_step = 0.0
-    n_samples = 0
-    per_wp: list[list[np.ndarray]] = [[] for _ in mats]
+            w = walk_path_arrays(kin, q_prev, T_from, [mats[i] for i in wps], safety.segment_check_step_m)
+            wp_l.append(np.repeat(wps, w.counts))
+            line_l.append(np.ones(len(w.Q), dtype=bool))
+            Q_l += [w.Q]
+            ok_l.append(w.solved)
+            step_l.append(w.step_rad)
+            joint_l.append(w.step_joint)
+            d_l.append(w.d_m)
+            T_l.append(w.poses)
+        if np.any(ok_l[-1]):
+            q_prev = Q_l[-1][np.flatnonzero(ok_l[-1])[-1]]
+    n_samples = sum(len(x) for x in wp_l)
+    per_wp: list[np.ndarray] = [np.zeros((0, 6)) for _ in mats]
     at_wp: list[np.ndarray | None] = [None] * len(mats)
-    for kind, T_from, wps, walked in walked_runs:
-        for i, samples in zip(wps, walked, strict=True):
-            seg_len = float(np.linalg.norm(mats[i][:3, 3] - (T_from if i == wps[0] else mats[i - 1])[:3, 3]))
-            for sample in samples:
-                n_samples += 1
-                q = sample.q
-                # Where a failure is, in words (only spelled out for a failure).
-                where = ((lambda i=i: f"{_wp(i, names)} (joint move)") if kind == "joint"
-                         else (lambda i=i, d=sample.d_m, L=seg_len: _where(i - 1, i, d, L, names)))
-                if q is None:
-                    per_wp[i].append(np.full(6, np.nan))
-                    if kin.ik_all(sample.T_base_tcp):
-                        limits.append(f"{where()}: every IK solution is outside the joint limits")
-                    else:
-                        reach.append(f"{where()}: out of reach (no IK solution)")
-                    at_wp[i] = None
-                    continue
-                per_wp[i].append(q)
-                sig = next(sigs)
-                if kind == "line":
-                    max_step = max(max_step, sample.step_rad)
-                    if sample.step_rad > safety.max_joint_step_rad:
-                        steps.append(f"{where()}: joint {sample.step_joint + 1} steps {sample.step_rad:.3f} rad > "
-                                     f"max_joint_step_rad {safety.max_joint_step_rad:.3f} rad")
-                    if sig != sig_prev:
-                        flips.append(f"{where()}: configuration changes from ({sig_prev}) to ({sig})")
-                q_prev, sig_prev = q, sig
-                at_wp[i] = q
+    max_step = 0.0
+    sig_last = kin.signature_codes(q_current[None, :])[0]
+    if n_samples:
+        wp, line, solved = np.concatenate(wp_l), np.concatenate(line_l), np.concatenate(ok_l)
+        Q, step, step_joint = np.vstack(Q_l), np.concatenate(step_l), np.concatenate(joint_l)
+        d_m, poses = np.concatenate(d_l), np.concatenate(T_l)
+        # Each solved sample's configuration against the one before it (the current joints' for the first).
+        idx = np.flatnonzero(solved)
+        codes = kin.signature_codes(np.vstack([q_current[None, :], Q[idx]]))
+        sig_last = codes[-1]
+        changed = np.zeros(len(wp), dtype=bool)
+        changed[idx] = np.any(codes[1:] != codes[:-1], axis=1)
+        before = np.zeros((len(wp), 3), dtype=int)
+        before[idx] = codes[:-1]
+        after = np.zeros((len(wp), 3), dtype=int)
+        after[idx] = codes[1:]
+        on_line = solved & line
+        if on_line.any():
+            max_step = float(step[on_line].max())
+        limit = safety.max_joint_step_rad
+
+        def where(k: int) -> str:
+            i = int(wp[k])
+            if not line[k]:
+                return f"{_wp(i, names)} (joint move)"
+            return _where(i - 1, i, float(d_m[k]), seg_len[i], names)
+
+        for k in np.flatnonzero(~solved | (on_line & (changed | (step > limit)))).tolist():
+            if not solved[k]:
+                if kin.ik_all(poses[k]):
+                    limits.append(f"{where(k)}: every IK solution is outside the joint limits")
+                else:
+                    reach.append(f"{where(k)}: out of reach (no IK solution)")
+                continue
+            if step[k] > limit:
+                steps.append(f"{where(k)}: joint {int(step_joint[k]) + 1} steps {float(step[k]):.3f} rad > "
+                             f"max_joint_step_rad {limit:.3f} rad")
+            if changed[k]:
+                flips.append(f"{where(k)}: configuration changes from ({ConfigSignature(*before[k].tolist())}) to "
+                             f"({ConfigSignature(*after[k].tolist())})")
+        bounds = np.flatnonzero(np.concatenate([wp[1:] != wp[:-1], [True]]))
+        starts = np.concatenate([[0], bounds[:-1] + 1])
+        for s0, s1 in zip(starts.tolist(), bounds.tolist(), strict=True):
+            i = int(wp[s0])
+            per_wp[i] = Q[s0:s1 + 1]
+            at_wp[i] = Q[s1] if solved[s1] else None
     for i in range(len(mats)):
         if not finite[i]:
             reach.append(f"{_wp(i, names)}: out of reach (pose is not finite)")
     return [
         _check("reach", reach, f"{len(mats)} waypoints and {n_samples} samples along the moves reachable"),
         _check("joint_limits", limits, "all IK solutions inside the joint limits"),
-        _check("configuration", flips, f"one configuration throughout ({sig_prev})"),
+        _check("configuration", flips, f"one configuration throughout ({ConfigSignature(*sig_last.tolist())})"),
         _check("joint_step", steps, f"largest joint step {max_step:.3f} rad <= {safety.max_joint_step_rad:.3f} rad"),
-    ], at_wp, [np.array(w).reshape(-1, 6) for w in per_wp]
+    ], at_wp, per_wp
 
 
 #: The collision model of each cell seen lately, by everything but the object's box (which moves from frame
