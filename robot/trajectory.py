@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from deftrack.core.errors import DeftrackError
-from deftrack.core.transforms import make_transform, matrix_to_pose_vector
+from deftrack.core.transforms import matrix_to_pose_vector
 from robot.base import PathSegment
 from robot.config import TrajectoryConfig
 
@@ -106,12 +106,10 @@ def _smooth(V: np.ndarray, half_width: int) -> np.ndarray:
     """Moving average along the rows, window shrinking at the ends (keeps the end values meaningful)."""
     if half_width <= 0 or len(V) < 3:
         return V.copy()
-    out = np.empty_like(V)
-    n = len(V)
-    for i in range(n):
-        lo, hi = max(0, i - half_width), min(n, i + half_width + 1)
-        out[i] = V[lo:hi].mean(axis=0)
-    return out
+    # Row i averages rows i - half_width .. i + half_width that exist: one banded sum for all rows.
+    k = np.arange(len(V))
+    band = (np.abs(k[:, None] - k[None, :]) <= half_width).astype(float)
+    return (band @ V) / band.sum(axis=1)[:, None]
 
 
 def _arc_length(P: np.ndarray) -> np.ndarray:
@@ -158,8 +156,8 @@ def smooth_normals(s_in_m: np.ndarray, normals: np.ndarray, s_out_m: np.ndarray,
     return _unit_rows(out, "normals")
 
 
-def _tool_frames(P: np.ndarray, N: np.ndarray, tool_x: str) -> list[np.ndarray]:
-    """(3, 3) rotations per point: z = -normal, x from the path direction or a base axis."""
+def _tool_frames(P: np.ndarray, N: np.ndarray, tool_x: str) -> np.ndarray:
+    """(M, 3, 3) rotations, one per point: z = -normal, x from the path direction or a base axis."""
     Z = -N
     if tool_x == "path":
         D = np.gradient(P, axis=0)
@@ -177,7 +175,7 @@ def _tool_frames(P: np.ndarray, N: np.ndarray, tool_x: str) -> list[np.ndarray]:
             f"no tool x axis can be made")
     X = X / nx[:, None]
     Y = np.cross(Z, X)
-    return list(np.stack([X, Y, Z], axis=2))
+    return np.stack([X, Y, Z], axis=2)
 
 
 def build_trajectory(path_base_m: np.ndarray, normals_base: np.ndarray, cfg: TrajectoryConfig,
@@ -210,11 +208,15 @@ def build_trajectory(path_base_m: np.ndarray, normals_base: np.ndarray, cfg: Tra
     frames = _tool_frames(P, N, cfg.tool_x)
     depth_m = min(cfg.cut_depth_m, cfg.max_cut_depth_m) if task == "cut" else 0.0
 
-    poses: list[tuple[str, np.ndarray]] = []
     # Approach and retreat keep the tool orientation of the first/last point, above it along the normal.
-    poses.append(("approach", make_transform(frames[0], P[0] + cfg.approach_height_m * N[0])))
-    for i in range(len(P)):
-        name = "start" if i == 0 else "end" if i == len(P) - 1 else "path"
-        poses.append((name, make_transform(frames[i], P[i] - depth_m * N[i])))
-    poses.append(("retreat", make_transform(frames[-1], P[-1] + cfg.approach_height_m * N[-1])))
+    n = len(P)
+    T = np.zeros((n + 2, 4, 4))
+    T[:, 3, 3] = 1.0
+    T[1:-1, :3, :3] = frames
+    T[0, :3, :3], T[-1, :3, :3] = frames[0], frames[-1]
+    T[1:-1, :3, 3] = P - depth_m * N
+    T[0, :3, 3] = P[0] + cfg.approach_height_m * N[0]
+    T[-1, :3, 3] = P[-1] + cfg.approach_height_m * N[-1]
+    names = ["approach", "start", *["path"] * (n - 2), "end", "retreat"]
+    poses = list(zip(names, T, strict=True))
     return Trajectory(task=task, poses=poses, path_surface_m=P, normals_base=N, depth_m=depth_m, cfg=cfg)
