@@ -446,54 +446,66 @@ def _seg_seg(S: np.ndarray) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _box_gap2(h: np.ndarray, s: float, S: np.ndarray) -> float:
-    """Squared distance from the point ``S[6] + s (S[7] - S[6])`` (box frame) to the box of half extents
-    ``h`` (3,) centred at the origin."""
-    g = 0.0
-    for i in range(3):
-        o = abs(S[6, i] + s * (S[7, i] - S[6, i])) - h[i]
-        if o > 0.0:
-            g += o * o
-    return g
+def _local_gap(h: np.ndarray, k: int, half: float, radius: float, cylinder: bool, x: np.ndarray) -> None:
+    """``x`` (3,) := the vector from the nearest point of a shape centred at its frame's origin to the point
+    ``x`` (its frame): a box of half extents ``h`` (3,), or (``cylinder``) a cylinder of ``radius`` and
+    half-length ``half`` along axis ``k``."""
+    if not cylinder:
+        for i in range(3):
+            x[i] = x[i] - min(h[i], max(-h[i], x[i]))
+        return
+    i, j = (k + 1) % 3, (k + 2) % 3
+    x[k] = x[k] - min(half, max(-half, x[k]))
+    rho = math.sqrt(x[i] * x[i] + x[j] * x[j])
+    scale = max(0.0, rho - radius) / rho if rho > 0.0 else 0.0
+    x[i] *= scale
+    x[j] *= scale
 
 
 @numba.njit(cache=True, nogil=True)
-def _seg_box_direction(W: np.ndarray, h: np.ndarray, S: np.ndarray) -> bool:
-    """The unit direction (base frame, into ``S[4]``) from the box of half extents ``h`` (3,) at the pose
-    ``W`` (4, 4) to the segment ``S[0]``-``S[1]`` (base frame), through the segment's point nearest the box
-    (a golden-section search on the squared distance, convex along the segment, and its two ends); False
-    where that point is in the box (no direction separates them)."""
+def _gap2_at(h: np.ndarray, k: int, half: float, radius: float, cylinder: bool, s: float, S: np.ndarray) -> float:
+    """Squared distance from the point ``S[6] + s (S[7] - S[6])`` (the shape's frame) to the shape of
+    :func:`_local_gap`; the vector to it left in ``S[5]``."""
+    for i in range(3):
+        S[5, i] = S[6, i] + s * (S[7, i] - S[6, i])
+    _local_gap(h, k, half, radius, cylinder, S[5])
+    return S[5, 0] * S[5, 0] + S[5, 1] * S[5, 1] + S[5, 2] * S[5, 2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _seg_shape_direction(W: np.ndarray, h: np.ndarray, k: int, half: float, radius: float, cylinder: bool,
+                         S: np.ndarray) -> bool:
+    """The unit direction (base frame, into ``S[4]``) from the shape of :func:`_local_gap` at the pose ``W``
+    (4, 4) to the segment ``S[0]``-``S[1]`` (base frame), through the segment's point nearest the shape (a
+    golden-section search on the squared distance, convex along the segment, and its two ends); False
+    where that point is in the shape (no direction separates them)."""
     for i in range(3):
         S[6, i] = W[0, i] * (S[0, 0] - W[0, 3]) + W[1, i] * (S[0, 1] - W[1, 3]) + W[2, i] * (S[0, 2] - W[2, 3])
         S[7, i] = W[0, i] * (S[1, 0] - W[0, 3]) + W[1, i] * (S[1, 1] - W[1, 3]) + W[2, i] * (S[1, 2] - W[2, 3])
     inv_phi = 0.6180339887498949
     lo, hi = 0.0, 1.0
     x1, x2 = hi - inv_phi, inv_phi
-    f1, f2 = _box_gap2(h, x1, S), _box_gap2(h, x2, S)
+    f1, f2 = _gap2_at(h, k, half, radius, cylinder, x1, S), _gap2_at(h, k, half, radius, cylinder, x2, S)
     for _ in range(_GOLDEN_STEPS):
         if f1 <= f2:
             hi, x2, f2 = x2, x1, f1
             x1 = hi - inv_phi * (hi - lo)
-            f1 = _box_gap2(h, x1, S)
+            f1 = _gap2_at(h, k, half, radius, cylinder, x1, S)
         else:
             lo, x1, f1 = x1, x2, f2
             x2 = lo + inv_phi * (hi - lo)
-            f2 = _box_gap2(h, x2, S)
+            f2 = _gap2_at(h, k, half, radius, cylinder, x2, S)
     s, best = (x1, f1) if f1 <= f2 else (x2, f2)
     for s_end in (0.0, 1.0):
-        g = _box_gap2(h, s_end, S)
+        g = _gap2_at(h, k, half, radius, cylinder, s_end, S)
         if g < best:
             s, best = s_end, g
     if best < 1e-24:
         return False
+    _gap2_at(h, k, half, radius, cylinder, s, S)
     norm = math.sqrt(best)
     for j in range(3):
-        S[4, j] = 0.0
-    for i in range(3):
-        x = S[6, i] + s * (S[7, i] - S[6, i])
-        o = (x - min(h[i], max(-h[i], x))) / norm
-        for j in range(3):
-            S[4, j] += W[j, i] * o
+        S[4, j] = (W[j, 0] * S[5, 0] + W[j, 1] * S[5, 1] + W[j, 2] * S[5, 2]) / norm
     return True
 
 
@@ -558,10 +570,11 @@ def pair_lower_bound(a: int, b: int, W: np.ndarray, kind: np.ndarray, axis: np.n
     its local axis ``axis[p]`` (a capsule itself, a cylinder, a box's longest axis with its cross-section's
     half diagonal); a box is also itself (half extents ``h[p]`` (3,)); a half-space is everything below its
     local z = ``h[p, 2]``. Against a half-space: the height of the other part's lowest point. Otherwise the
-    gap of the two parts' own shapes projected on one direction (:func:`_gap`): from the nearest points of
-    the two capsules' segments, or of a box and the other part's segment (of two boxes, the thinner one's);
-    for two capsules also the segments' distance minus the radii. Less ``_LB_SLACK_M``; negative or -inf
-    where the parts may touch."""
+    largest gap of the two parts' own shapes projected on a direction (:func:`_gap`): from the nearest
+    points of the two capsules' segments, or of a box and the other part's segment (of two boxes, the
+    thinner one's), or of a cylinder itself and the other part's segment; for two capsules, and as well
+    for a cylinder, the segments' distance minus the radii. Less ``_LB_SLACK_M``; negative or -inf where
+    the parts may touch."""
     ka, kb = kind[a], kind[b]
     if ka == HALFSPACE or kb == HALFSPACE:
         H, X = (a, b) if ka == HALFSPACE else (b, a)
@@ -577,16 +590,19 @@ def pair_lower_bound(a: int, b: int, W: np.ndarray, kind: np.ndarray, axis: np.n
         else:
             Bx, X = b, a
         _segment_ends(W[X], axis[X], half[X], S, 0)
-        if not _seg_box_direction(W[Bx], h[Bx], S):
+        if not _seg_shape_direction(W[Bx], h[Bx], 0, 0.0, 0.0, False, S):
             return -np.inf
         return _gap(X, Bx, W, kind, axis, half, radius, h, S[4, 0], S[4, 1], S[4, 2]) - _LB_SLACK_M
     _segment_ends(W[a], axis[a], half[a], S, 0)
     _segment_ends(W[b], axis[b], half[b], S, 2)
     dist = _seg_seg(S)
     lb = dist - radius[a] - radius[b]
-    if dist > 1e-12 and (ka == CYLINDER or kb == CYLINDER):
-        n0, n1, n2 = (S[4, 0] - S[5, 0]) / dist, (S[4, 1] - S[5, 1]) / dist, (S[4, 2] - S[5, 2]) / dist
-        lb = max(lb, _gap(a, b, W, kind, axis, half, radius, h, n0, n1, n2))
+    if ka == CYLINDER or kb == CYLINDER:
+        # The direction from the cylinder itself (its flat ends, its rim) to the other part's segment.
+        Cy, X = (a, b) if ka == CYLINDER else (b, a)
+        _segment_ends(W[X], axis[X], half[X], S, 0)
+        if _seg_shape_direction(W[Cy], h[Cy], axis[Cy], half[Cy], radius[Cy], True, S):
+            lb = max(lb, _gap(X, Cy, W, kind, axis, half, radius, h, S[4, 0], S[4, 1], S[4, 2]))
     return lb - _LB_SLACK_M
 
 
