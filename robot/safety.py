@@ -383,15 +383,14 @@ def _check_cell_moves(cc: CellCollision, traj: Trajectory, kin: URKinematics, q_
         ends = [p_now if lo == 0 else P[lo - 1]] + [P[j] for j in range(lo, hi + 1)]
         seg_len = np.linalg.norm(np.diff(np.array(ends), axis=0), axis=1)
         length = float(seg_len.sum())
-        knots, fracs, done = [q0], [0.0], 0.0
-        for j, L in zip(range(lo, hi + 1), seg_len, strict=True):
+        knots, fracs, done = [np.asarray(q0, dtype=float)[None, :]], [np.zeros(1)], 0.0
+        for j, L in zip(range(lo, hi + 1), seg_len.tolist(), strict=True):
             n = len(per_wp[j])
-            for m in range(n):
-                knots.append(per_wp[j][m])
-                # How far along the move by TCP distance, as a person reads "62% along".
-                fracs.append((done + L * (m + 1) / n) / length if length > 0 else 1.0)
-            done += float(L)
-        K = np.array(knots)
+            knots.append(per_wp[j])
+            # How far along the move by TCP distance, as a person reads "62% along".
+            fracs.append((done + L * np.arange(1, n + 1) / n) / length if length > 0 else np.ones(n))
+            done += L
+        K = np.vstack(knots)
         if len(K) < 2 or not np.all(np.isfinite(K)):
             skipped.append(label)
             continue
@@ -399,7 +398,7 @@ def _check_cell_moves(cc: CellCollision, traj: Trajectory, kin: URKinematics, q_
         # poses: the parts on the last link are bounded by the flange's straight travel.
         linear = not (lo == hi and lo in joint_into)
         flange = kin.fk_batch(K) @ kin.T_tcp_flange if linear else None
-        moves.append((label, K, np.array(fracs), lo >= 1, flange))
+        moves.append((label, K, np.concatenate(fracs), lo >= 1, flange))
     if q_retreat_for_home is not None:
         moves.append((f"move {len(moves) + len(skipped)} (retreat -> home)",
                       np.array([q_retreat_for_home, q_current]), np.array([0.0, 1.0]), False, None))
