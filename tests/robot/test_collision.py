@@ -6,6 +6,7 @@ import pinocchio as pin
 import pytest
 
 from deftrack.core.transforms import look_at, make_transform
+from robot import ik_kernels
 from robot.cell_geometry import arm_parts, cell_parts
 from robot.collision import CellCollision
 from robot.config import ObstacleConfig, RobotConfig, SafetyConfig, TrajectoryConfig
@@ -190,15 +191,45 @@ def test_duplicate_obstacle_names_are_refused():
         ObstacleConfig(name="")
 
 
+def _surface_points(part) -> np.ndarray:
+    """(K, 3) points of ``part``'s surface in its joint's frame where a rigid motion moves it farthest: a
+    point's displacement is convex in the point, so its largest over a convex part is at the extreme points
+    (a box's corners, a cylinder's rim circles, a capsule's end spheres, the last two sampled finely)."""
+    if part.kind == "box":
+        h = 0.5 * np.array(part.size_m)
+        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+    else:
+        r, length = part.size_m
+        if part.kind == "cylinder":
+            a = np.linspace(0.0, 2 * np.pi, 64, endpoint=False)
+            ring = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros_like(a)])
+            local = np.vstack([ring + [0.0, 0.0, z] for z in (-0.5 * length, 0.5 * length)])
+        else:
+            k = np.arange(400) + 0.5
+            polar, azimuth = np.arccos(1 - 2 * k / 400), np.pi * (1 + 5**0.5) * k
+            sphere = r * np.column_stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth),
+                                          np.cos(polar)])
+            local = np.vstack([sphere + [0.0, 0.0, z] for z in (-0.5 * length, 0.5 * length)])
+    T = part.T_joint_part
+    return local @ T[:3, :3].T + T[:3, 3]
+
+
 def test_motion_bounds_along_a_joint_path_hold_and_follow_the_arms_reach(kin):
     """Per piece of a joint path, the bound on how far each group's moving part moves (from the lever arms
-    taken where the arm is) is never exceeded by the part's centre, measured by Pinocchio at 201 points
-    along the piece against the other side's frame (the base for the cell), and is tighter than the chain's
-    lever arms alone."""
+    taken where the arm is) is never exceeded by any point of the part's surface, measured by Pinocchio at
+    201 points along the piece against the other side's frame (the base for the cell), and is tighter than
+    the chain's lever arms alone."""
     cc = _collision(kin, SafetyConfig(), T_base_camera=look_at(np.array([0.28, 0.0, 0.8]),
                                                                np.array([0.45, 0.0, 0.0]), DOWN))
     rng = np.random.default_rng(5)
     data = kin.pin_model.createData()
+    # Per group: the part that moves (on the later joint of its pairs), its surface points, the other frame.
+    movers = []
+    for grp in cc._groups:
+        a, b = cc.pairs[grp.pairs[0]]
+        if cc.parts[a].joint > cc.parts[b].joint:
+            a, b = b, a
+        movers.append((_surface_points(cc.parts[b]), cc.parts[b].joint, cc.parts[a].joint))
     tighter = []
     for _ in range(6):
         q0 = Q_START + rng.uniform(-1.0, 1.0, 6)
@@ -208,18 +239,75 @@ def test_motion_bounds_along_a_joint_path_hold_and_follow_the_arms_reach(kin):
         assert np.all(bound <= lever + 1e-12)
         tighter.append(bound.sum() / lever.sum())
         moved = np.zeros(len(bound))
-        start = None
+        start = [None] * len(bound)
         for u in np.linspace(0.0, 1.0, 201):
             pin.forwardKinematics(kin.pin_model, data, q0 + u * (q1 - q0))
-            here = []
-            for g, grp in enumerate(cc._groups):
-                # The other side's frame: the joint its parts ride on (0: the base).
-                a, b = cc.pairs[grp.pairs[0]]
-                other = min(cc.parts[a].joint, cc.parts[b].joint)
-                M = data.oMi[other].inverse() * data.oMi[int(cc._g_joint[g])]
-                here.append(M.rotation @ cc._g_centre[g] + M.translation)
-            here = np.array(here)
-            start = here if start is None else start
-            moved = np.maximum(moved, np.linalg.norm(here - start, axis=1))
+            for g, (points, joint, other) in enumerate(movers):
+                M = data.oMi[other].inverse() * data.oMi[joint]
+                here = points @ M.rotation.T + M.translation
+                start[g] = here if start[g] is None else start[g]
+                moved[g] = max(moved[g], float(np.linalg.norm(here - start[g], axis=1).max()))
         assert np.all(moved <= bound + 1e-9), (moved - bound).max()
     assert np.mean(tighter) < 0.9, np.mean(tighter)
+
+
+@pytest.mark.parametrize("camera", ["eye_to_hand", "eye_in_hand"])
+def test_lower_bounds_never_exceed_coals_distance(kin, camera):
+    """The compiled lower bounds that decide where coal is asked (capsules, cylinders, boxes, the table's
+    half-space) are never above coal's distance for any checked pair, at 1500 random configurations, and
+    are tight where the shapes allow it (capsule to capsule, to a box and to the table: within 0.1 mm)."""
+    obstacles = (ObstacleConfig(name="crate", center_m=(0.3, 0.3, 0.1), size_m=(0.2, 0.1, 0.2), yaw_deg=30.0),
+                 ObstacleConfig(name="post", shape="cylinder", center_m=(-0.3, 0.3, 0.2), size_m=(0.08, 0.08, 0.4)))
+    safety = SafetyConfig(camera_mount_xy_m=(0.28, 0.0), obstacles=obstacles)
+    cell = ({"T_base_camera": look_at(np.array([0.28, 0.0, 0.8]), np.array([0.45, 0.0, 0.0]), DOWN)}
+            if camera == "eye_to_hand" else {"T_flange_camera": make_transform(np.eye(3), [0.0, 0.07, 0.03])})
+    cc = _collision(kin, safety, object_box_m=(np.array([0.35, -0.1, 0.0]), np.array([0.55, 0.1, 0.04])), **cell)
+    kinds = {cc.parts[a].kind for a, b in cc.pairs} | {cc.parts[b].kind for a, b in cc.pairs}
+    assert kinds == {"capsule", "cylinder", "box", "halfspace"}
+    rng = np.random.default_rng(11)
+    F, W, S = np.empty((6, 4, 4)), np.empty((len(cc.parts), 4, 4)), np.empty((8, 3))
+    worst, tight = -np.inf, 0.0
+    for _ in range(1500):
+        q = Q_START + rng.uniform(-2.0, 2.0, 6)
+        d = cc.distances(q)
+        ik_kernels.part_poses(q, cc._placements, cc._p_joint, cc._p_T, F, W)
+        for k, (a, b) in enumerate(cc.pairs):
+            lb = ik_kernels.pair_lower_bound(a, b, W, cc._p_kind, cc._p_axis, cc._p_half, cc._p_radius, cc._p_h, S)
+            worst = max(worst, lb - d[k])
+            if d[k] > 0 and {cc.parts[a].kind, cc.parts[b].kind} <= {"capsule", "box", "halfspace"} \
+                    and "capsule" in (cc.parts[a].kind, cc.parts[b].kind):
+                tight = max(tight, d[k] - lb)
+    assert worst <= 0.0, worst
+    assert tight < 1e-4, tight
+
+
+def test_move_bounds_split_joint_moves_and_bound_linear_moves_by_the_flange(kin):
+    """The compiled move bounds: a joint move split so no joint turns more than 0.05 rad per piece, through
+    its knots, each group's bound the running sum of the per-piece lever-arm bounds; a linear move not
+    split, its last link's parts against the cell bounded by the flange's travel plus its turn times their
+    reach from the flange wherever that is smaller (the same figures, to 1e-12 m, as that formula in numpy)."""
+    cc = _collision(kin, SafetyConfig())
+    args = (cc._placements, cc._g_joint, cc._g_centre, cc._g_radius, cc._g_mask, cc._group_lever,
+            cc._flange_groups, cc._flange_arms)
+    knots = np.array([Q_START, Q_START + [0.3, -0.1, 0.2, 0.0, 0.12, 0.0], Q_START + [0.3, -0.1, 0.2, 0.0, 0.12, 0.01]])
+    Q, F, Bt = ik_kernels.move_bounds(knots, np.array([0.0, 0.7, 1.0]), np.zeros((0, 4, 4)), 0.05, *args)
+    assert len(Q) == 1 + 6 + 1 and np.abs(np.diff(Q, axis=0)).max() <= 0.05 + 1e-15
+    assert np.abs(Q[[0, 6, 7]] - knots).max() < 1e-15 and np.abs(F[[0, 6, 7]] - [0.0, 0.7, 1.0]).max() < 1e-15
+    assert np.array_equal(Bt[:, 0], np.zeros(len(cc._groups)))
+    assert np.abs(Bt[:, 1:].T - np.cumsum(cc._path_bounds(Q), axis=0)).max() < 1e-12
+
+    T0 = kin.fk_tcp(Q_START)
+    T1 = make_transform(T0[:3, :3], T0[:3, 3] + [0.05, -0.04, -0.10])
+    knots, fracs = linear_move_knots(kin, Q_START, T1, 0.004)
+    Tf = kin.fk_batch(knots) @ kin.T_tcp_flange
+    Q, F, Bt = ik_kernels.move_bounds(knots, fracs, np.ascontiguousarray(Tf), 0.05, *args)
+    assert np.array_equal(Q, knots) and np.array_equal(F, fracs)
+    piece = cc._path_bounds(knots)
+    travel = np.linalg.norm(np.diff(Tf[:, :3, 3], axis=0), axis=1)
+    Rrel = np.einsum("nji,njk->nik", Tf[:-1, :3, :3], Tf[1:, :3, :3])
+    turn = np.arccos(np.clip(0.5 * (np.trace(Rrel, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
+    fg = cc._flange_groups
+    assert len(fg) > 0
+    piece[:, fg] = np.minimum(piece[:, fg], travel[:, None] + turn[:, None] * cc._flange_arms[None, :])
+    assert np.abs(Bt[:, 1:].T - np.cumsum(piece, axis=0)).max() < 1e-12
+    assert np.all(Bt[fg, -1] < np.cumsum(cc._path_bounds(knots), axis=0)[-1, fg])
