@@ -15,12 +15,12 @@ reads the controller with a receive interface only and refuses (:class:`robot.ar
 program runs or the arm moves. The control interface comes last: its constructor uploads a new control
 script, which kills whatever program was running.
 
-A lost link stops the arm on the controller's side. After every script upload (connect, and every
-``moveL`` path, which re-uploads the script) the backend sets the control script's watchdog at
-WATCHDOG_HZ (``setWatchdog``: ``rtde_set_watchdog("input_int_register_0", WATCHDOG_HZ, "stop")``), and a
-keep-alive thread kicks it every KICK_PERIOD_S under the client lock; while the arm moves only as long
-as the move's watch loop is alive (its heartbeat younger than HANG_TIMEOUT_S), so a hung deftrack stops
-the arm too.
+A lost link stops the arm on the controller's side. Every control script deftrack uploads arms the
+controller's watchdog itself, as it starts: ``rtde_set_watchdog("input_int_register_0", WATCHDOG_HZ,
+"stop")`` (see "A path's start" below); the backend sets it again after every upload (``setWatchdog``),
+and a keep-alive thread kicks it every KICK_PERIOD_S under the client lock; while the arm moves only as
+long as the move's watch loop is alive (its heartbeat younger than HANG_TIMEOUT_S), so a hung deftrack
+stops the arm too.
 
 The watchdog period is a stated budget, STALL_BUDGET_S: how long this process may go without running
 (no CPU, the interpreter held elsewhere) before the controller stops the arm. Linux gives a process
@@ -36,17 +36,35 @@ of 0.02 m/s, having gone on at most v * 0.25 s + v^2 / 8 m/s^2 along the checked
 5 mm at 0.02 m/s). After a lost link the move reconnects with a receive interface (for at most
 RECONNECT_TIMEOUT_S) and reports whether the arm is stopped.
 
-Not covered: ``moveL`` / ``movePath`` upload the path's script and start the move in one call, and that
-new script has no watchdog until the ``setWatchdog`` sent after the call returns (15-130 ms later in the
-emulator's record): a death in that window leaves the path running.
+A path's start. ur_rtde 1.6.5's ``moveL(path, True)`` and ``movePath(path, True)`` (one C++ call, the
+interpreter released) send command 255, which ends the running control script and its watchdog; insert
+the path after ``# inject move path`` and upload the whole control script again; poll every 2 ms until the
+controller reports it PLAYING; then send command 45, on which the new script starts the move (a thread
+running the injected ``movel``/``movej`` lines). ur_rtde's built-in script sets no watchdog until asked
+(command 35), and the client allows no command between its upload and command 45, so with it the path
+ran without a watchdog until the ``setWatchdog`` sent after the call returned (15-130 ms later in the
+emulator's record): a death or a lost link there left the whole path running. The backend therefore gives
+the client its own control script (``setCustomScriptFile``, read again at every upload): ur_rtde's
+built-in script for the controller's PolyScope version (``script_client.ScriptClient.getScript``, the
+text the client would send) with one statement added to its body before the main loop that reads the
+commands, ``rtde_set_watchdog("input_int_register_0", WATCHDOG_HZ, "stop")``. The controller runs it as
+the program starts, before it can read command 45, so every path has the watchdog from its first
+instant; the client's own command writes (45, then the clear) update the watched register, and the kicks
+go on once the call returns (10-20 ms after the program starts in the emulator's record). The bound above
+holds from a path's first instant: a link dropped as the path starts stops the arm 1 / WATCHDOG_HZ after
+the client's last write (tests/robot/test_fault_matrix.py). Should the client fail to read the file it
+silently uploads its built-in script; the ``setWatchdog`` after the call still arms that one.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import os
+import re
 import socket
 import struct
+import tempfile
 import threading
 import time
 
@@ -96,9 +114,15 @@ KICK_PERIOD_S = 0.005
 #: While the arm moves, kicks stop when the move's watch loop has not run for this long (s): the same
 #: stall budget, for the watch loop's thread.
 HANG_TIMEOUT_S = STALL_BUDGET_S
-#: The watchdog rate while ``moveL`` uploads a new script from rest (the call holds the interpreter for
-#: tens of ms, so nothing can kick): the old program must not be stopped half way through the upload.
+#: The watchdog rate of the running script while ``moveL`` replaces it from rest (the call takes tens of ms
+#: with the client lock held, so nothing kicks): the old program must not be stopped half way through.
 UPLOAD_WATCHDOG_HZ = 1.0
+#: How long connect waits for deftrack's control script to run after uploading it (s); the client's own
+#: wait after its constructor's upload is 5 s.
+SCRIPT_START_TIMEOUT_S = 5.0
+#: The statement of ur_rtde 1.6.5's control script that begins its main loop's set-up (once in the script):
+#: deftrack's control script arms the watchdog just before it.
+MAIN_LOOP_START = "        keep_running = True\n"
 #: How long a move tries to reconnect after a lost link to confirm that the arm is stopped (s).
 RECONNECT_TIMEOUT_S = 5.0
 #: How long a busy check or a reconnect waits for the receive interface's first data (s).
@@ -175,6 +199,33 @@ def check_ready(host: str, timeout_s: float) -> None:
         raise RobotError(f"robot at {host} is not ready: robot mode {mode} (expected RUNNING)")
     if answers["is in remote control"].strip().lower() == "false":
         raise RobotError(f"robot at {host} is in local control: switch the teach pendant to Remote Control")
+
+
+def polyscope_major_minor(version: str | None) -> tuple[int, int]:
+    """(major, minor) of a dashboard ``PolyscopeVersion`` answer such as ``URSoftware 5.11.1.108318 (..)``;
+    RobotError when it names no version."""
+    m = re.search(r"(\d+)\.(\d+)\.\d+", version or "")
+    if not m:
+        raise RobotError(f"controller's PolyScope version {version!r} is not of the form d.d.d: cannot build the "
+                         "control script for it")
+    return int(m.group(1)), int(m.group(2))
+
+
+def control_script(host: str, version: str | None, watchdog_hz: float) -> str:
+    """deftrack's control script for the controller at ``host`` reporting PolyScope ``version``: ur_rtde's
+    own control script for that version, as its client would send it, with
+    ``rtde_set_watchdog("input_int_register_0", watchdog_hz, "stop")`` in its body just before the main
+    loop, so that the program has the watchdog from its start (see the module docstring). The client's
+    injection points (register offsets, ``# inject move path``) stay for the client to fill."""
+    import script_client  # noqa: PLC0415  (hardware SDK: ur_rtde's script builder, only when connecting)
+
+    major, minor = polyscope_major_minor(version)
+    body = script_client.ScriptClient(host, major, minor).getScript()
+    if body.count(MAIN_LOOP_START) != 1:
+        raise RobotError("ur_rtde's control script has no single main loop start "
+                         f"{MAIN_LOOP_START.strip()!r}: this backend needs ur-rtde 1.6.5")
+    arm = f'        rtde_set_watchdog("input_int_register_0", {watchdog_hz!r}, "stop")\n'
+    return "def rtde_control():\n" + body.replace(MAIN_LOOP_START, arm + MAIN_LOOP_START) + "end\n"
 
 
 # ---- path building ----------------------------------------------------------------------------------------
@@ -316,11 +367,14 @@ class URRobot(Robot):
         self._lock = threading.RLock()   # ur_rtde interfaces are not thread safe
         # The TCP last set, for the FK of joint targets (the final-pose check of a path with joint moves).
         self._T_flange_tcp = config.T_flange_tcp
+        # Its kinematics, built at connect (see _connect_owned) and given every new TCP.
+        self._kin: URKinematics | None = None
         self._arm_lock: ArmLock | None = None
         self._info: dict = {}
         self._keepalive: threading.Thread | None = None
         self._keepalive_stop = threading.Event()
         self._heartbeat_t = 0.0   # time.monotonic() of the move's watch loop's last pass
+        self._script_path = ""    # deftrack's control script, which the client reads at every upload
 
     # ---- connection ---------------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -343,6 +397,9 @@ class URRobot(Robot):
         timeout_s = self.config.connect_timeout_s
         probe_rtde(host, timeout_s)
         check_ready(host, timeout_s)
+        # Built before any script with a watchdog runs: a process's first kinematics loads compiled kernels
+        # for up to seconds with the interpreter held, which would starve the kicks during a move.
+        self._kin = URKinematics(self.config.model, self._T_flange_tcp)
         import rtde_control  # noqa: PLC0415  (hardware SDK: imported only when connecting)
         import rtde_receive  # noqa: PLC0415
 
@@ -368,12 +425,15 @@ class URRobot(Robot):
             raise RobotError(f"robot at {host}: control script did not start ({text.strip()}); check that "
                              "the arm is powered on, brakes released and not stopped") from None
         self._lost_reason = ""
-        T_flange_tcp = self.config.T_flange_tcp
-        self.set_tcp(T_flange_tcp)
-        self._set_watchdog(self._control)
+        # The constructor started the client's built-in script; replace it with deftrack's, which arms the
+        # watchdog as it starts, and kick from now on (the kicks must reach it within 1 / WATCHDOG_HZ).
+        self._use_control_script(self._control, host)
         self._keepalive_stop.clear()
         self._keepalive = threading.Thread(target=self._keep_alive, name="ur-watchdog-kick", daemon=True)
         self._keepalive.start()
+        self._wait_script_running(self._control, host)
+        self.set_tcp(self.config.T_flange_tcp)
+        self._set_watchdog(self._control)
         log.info("connected to robot at %s (%s)", host, self._info.get("version"))
 
     def info(self) -> dict:
@@ -385,6 +445,29 @@ class URRobot(Robot):
                 "controller_model": self._info.get("model")}
 
     # ---- the watchdog -------------------------------------------------------------------------------------
+    def _use_control_script(self, control, host: str) -> None:
+        """Write deftrack's control script (:func:`control_script`) to a file of its own and make the client
+        upload it now and at every later upload (``setCustomScriptFile``)."""
+        text = control_script(host, self._info.get("version"), WATCHDOG_HZ)
+        fd, path = tempfile.mkstemp(prefix="deftrack-rtde-control-", suffix=".script")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        self._script_path = path
+        with self._lock:
+            control.setCustomScriptFile(path)
+
+    def _wait_script_running(self, control, host: str) -> None:
+        """Wait (at most SCRIPT_START_TIMEOUT_S) until the uploaded control script runs."""
+        deadline = time.monotonic() + SCRIPT_START_TIMEOUT_S
+        while True:
+            with self._lock:
+                if control.isProgramRunning():
+                    return
+            if time.monotonic() > deadline:
+                raise RobotError(f"robot at {host}: deftrack's control script did not start within "
+                                 f"{SCRIPT_START_TIMEOUT_S:g} s; check the controller's log")
+            time.sleep(WATCH_PERIOD_S)
+
     def _set_watchdog(self, control) -> None:
         """Make the running control script stop the arm when no kick comes for 1 / WATCHDOG_HZ."""
         with self._lock:
@@ -434,6 +517,12 @@ class URRobot(Robot):
                     log.debug("control disconnect: %s", exc)
                 self._control = None
             self._disconnect_receive()
+        if self._script_path:
+            try:
+                os.unlink(self._script_path)
+            except OSError as exc:
+                log.debug("control script file: %s", exc)
+            self._script_path = ""
         if self._arm_lock is not None:
             self._arm_lock.release()
             self._arm_lock = None
@@ -488,6 +577,8 @@ class URRobot(Robot):
             if not control.setTcp([float(v) for v in matrix_to_pose_vector(T)]):
                 raise RobotError(f"robot at {self.config.host} refused setTcp (control script not running)")
             self._T_flange_tcp = T
+            if self._kin is not None:
+                self._kin.set_tcp(T)
             after_s = receive.getTimestamp() + RECEIVE_LAG_S
         # The receive connection may still hold a package from before the new offset: a TCP pose read next
         # (a flange pose taken back from it, a start pose) must be one computed with the new TCP.
@@ -543,7 +634,8 @@ class URRobot(Robot):
         ``movePath`` of movej and movel entries, the controller running them in order."""
         mixed = any(isinstance(seg, JointMove) for seg in segments)
         if mixed:
-            entries, rows = build_mixed_path(segments, URKinematics(self.config.model, self._T_flange_tcp))
+            kin = self._kin or URKinematics(self.config.model, self._T_flange_tcp)
+            entries, rows = build_mixed_path(segments, kin)
         else:
             entries, rows = [], build_movel_path(segments)
         if not rows:
@@ -626,11 +718,12 @@ class URRobot(Robot):
         n = len(rows)
         try:
             with self._lock:
-                # The arm rests: relax the running script's watchdog for the upload (nothing kicks while
-                # the upload holds the interpreter), then arm it fully on the new script.
+                # The arm rests: relax the running script's watchdog for the call (the client lock is held
+                # through it, so nothing kicks). The call ends that script and starts the path on a new one,
+                # which armed the full watchdog as it started (see the module docstring); set it again, for
+                # a client that could not read deftrack's script and uploaded its built-in one.
                 control.setWatchdog(UPLOAD_WATCHDOG_HZ)
                 sent = control.moveL(rows, True) if send is None else send()
-                # The path upload starts a new script, which has no watchdog: set it at once.
                 if sent:
                     control.setWatchdog(WATCHDOG_HZ)
         except RuntimeError as exc:

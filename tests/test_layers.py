@@ -44,7 +44,8 @@ ALLOWED: dict[str, set[str]] = {
     "app": {"core", "sources", "tracker", "robot", "synthetic", "calibration"},
 }
 #: Top-level modules that may be imported inside a function: hardware SDKs and optional viewers.
-LAZY_OK = {"pyrealsense2", "rtde_control", "rtde_receive", "rtde_io", "dashboard_client", "rerun", "matplotlib"}
+LAZY_OK = {"pyrealsense2", "rtde_control", "rtde_receive", "rtde_io", "dashboard_client", "script_client", "rerun",
+           "matplotlib"}
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,8 @@ turn a record time into its own clock: ``t0_monotonic + t``).
 The watchdog acts as the one the ur_rtde 1.6.5 control script sets (command 35 ``setWatchdog`` runs
 ``rtde_set_watchdog("input_int_register_0", f, "stop")``, register 24 with the upper offset): once set,
 an RTDE input gap on that register longer than ``1 / f`` stops the program, and the arm with it, as a
-program stop. A new program starts without a watchdog.
+program stop. A new program starts without a watchdog, unless its own body sets one before its main loop
+(``Program.start_watchdog``): then it has that one from its start.
 """
 
 from __future__ import annotations
@@ -284,7 +285,10 @@ class Controller:
             return
         self.program = program
         self.program_name = program.name
-        self.watchdog = None
+        # A program that sets a watchdog in its own body before its main loop has it from its first
+        # instruction: no client command can start a move before it (see robot.emulator.script).
+        self.watchdog = (Watchdog(program.start_watchdog[0], program.start_watchdog[1], now)
+                         if program.start_watchdog and program.start_watchdog[1] > 0 else None)
         self.runtime_state = RuntimeState.PLAYING
         self.executing_cmd = False
         self.pending_done = False
@@ -294,7 +298,8 @@ class Controller:
         self._write_async_progress(-1)
         self._set_out_int(0, READY)
         self.event("program_started", program=program.name, reg_offset_int=program.reg_offset_int,
-                   path_targets=len(program.path))
+                   path_targets=len(program.path),
+                   watchdog_hz=self.watchdog.min_frequency_hz if self.watchdog else None)
 
     def _stop_program(self, reason: str, motion_reason: str = "program_stopped") -> None:
         if self.runtime_state != RuntimeState.PLAYING:

@@ -16,6 +16,7 @@ from robot.emulator.motion import Target, group_targets, make_run
 from robot.emulator.process import EmulatorError, EmulatorProcess
 from robot.emulator.script import ScriptError, parse_program
 from robot.motion import TrapezoidProfile
+from robot.ur_backend import control_script
 
 HOST = "127.0.0.11"
 START_Q = (0.1, -1.4, 1.5, -1.6, -1.5708, 0.2)
@@ -94,6 +95,38 @@ def test_parse_program_reads_offset_and_injected_path():
     assert (program.path[0].speed, program.path[0].accel, program.path[0].blend_m) == (0.25, 1.2, 0.005)
     with pytest.raises(ScriptError, match="6 numbers"):
         parse_program(text.replace("p[0.1,0.2,0.3,0,3.14,0]", "p[0.1,0.2]"))
+
+
+def test_parse_program_reads_a_watchdog_set_as_the_program_starts():
+    # Only a call of the program's own body before its main loop runs as the program starts; the control
+    # script's command 35 (inside a function and an if) runs only when the client asks for it.
+    text = (
+        "def rtde_control():\n    global reg_offset_int = # int register offset\n0\n"
+        "    def process_cmd(cmd):\n        if cmd == 35:\n"
+        '            rtde_set_watchdog("input_int_register_0", 10.0, "stop")\n        end\n    end\n'
+        "    thread t():\n        while True:\n            sync()\n        end\n    end\n"
+        "{start}        keep_running = True\n        while keep_running:\n"
+        '            if keep_running:\n                rtde_set_watchdog("input_int_register_0", 2, "stop")\n'
+        "            end\n            sync()\n        end\n{after}end\n"
+    )
+    assert parse_program(text.format(start="", after="")).start_watchdog is None
+    after = '        rtde_set_watchdog("input_int_register_0", 4.0, "stop")\n'
+    assert parse_program(text.format(start="", after=after)).start_watchdog is None   # after the loop
+    start = '        rtde_set_watchdog("input_int_register_24", 4.0, "stop")  # as it starts\n'
+    assert parse_program(text.format(start=start, after="")).start_watchdog == ("input_int_register_24", 4.0)
+    with pytest.raises(ScriptError, match="action 'pause' is not supported"):
+        parse_program(text.format(start=start.replace('"stop"', '"pause"'), after=""))
+
+
+def test_real_control_scripts_start_with_or_without_a_watchdog():
+    # The text ur_rtde 1.6.5 sends for controller 5.11 (its ScriptClient), as is and as the ur backend
+    # uploads it: only the backend's has a watchdog from its start.
+    import script_client  # noqa: PLC0415  (hardware SDK)
+
+    builtin = "def rtde_control():\n" + script_client.ScriptClient(HOST, 5, 11).getScript() + "end\n"
+    assert parse_program(builtin).start_watchdog is None
+    ours = parse_program(control_script(HOST, "URSoftware 5.11.1.108318 (Mar 06 2023)", 4.0))
+    assert ours.name == "rtde_control" and ours.start_watchdog == ("input_int_register_0", 4.0)
 
 
 # ---- on the wire ---------------------------------------------------------------------------------------
@@ -312,5 +345,50 @@ def test_scheduled_connection_drop_fires_at_its_fraction():
             # The controller runs on: without a watchdog the arm finishes the move (why the backend sets one).
             assert wait_for(lambda: emu.motions()[-1]["end_t"] is not None, 3.0)
             assert emu.motions()[-1]["end_reason"] == "done"
+        finally:
+            control.disconnect()
+
+
+@pytest.mark.parametrize("script", ["builtin", "watchdog_at_start"])
+def test_link_dropped_as_a_path_starts(tmp_path, script):
+    # moveL(path) ends the running script, uploads the path's and starts the move by command 45; no
+    # setWatchdog follows, and the link drops 50 ms into the path (by then the client has seen command 45
+    # done: a drop before that leaves the client waiting for it on stale data, up to its 300 s timeout).
+    # With ur_rtde's built-in script the path runs to its end; with one that sets the watchdog as it
+    # starts, the controller stops it.
+    import rtde_control  # noqa: PLC0415  (hardware SDK)
+
+    host, hz = "127.0.0.83", 4.0
+    with EmulatorProcess(host=host, start_joints=START_Q) as emu:
+        control = rtde_control.RTDEControlInterface(host)
+        try:
+            if script == "watchdog_at_start":
+                path = tmp_path / "rtde_control.script"
+                path.write_text(control_script(host, "URSoftware 5.11.1.108318", hz))
+                control.setCustomScriptFile(str(path))
+                assert wait_for(control.isProgramRunning, 5.0)
+            pose = emu.state()["tcp_pose"]
+            emu.request("clear")
+            emu.inject_drop_connections(after_s=0.05, refuse_s=3.0)
+            assert control.moveL([[pose[0] - 0.08, *pose[1:], 0.1, 0.5, 0.0]], True)
+            assert wait_for(lambda: emu.motions() and emu.motions()[-1]["end_t"] is not None, 5.0)
+            motion, events = emu.motions()[-1], emu.events()
+            started = [e for e in events if e["event"] == "program_started"]
+            command = next(e for e in events if e["event"] == "command" and e["name"] == "move_path")
+            dropped = next(e for e in events if e["event"] == "connections_dropped")
+            assert started[-1]["path_targets"] == 1 and started[-1]["t"] < command["t"] < dropped["t"]
+            assert not [e for e in events if e["event"] == "command" and e["name"] == "set_watchdog"]
+            if script == "builtin":
+                assert started[-1]["watchdog_hz"] is None and motion["end_reason"] == "done"
+                assert motion["samples"][-1][1] == pytest.approx(pose[0] - 0.08, abs=1e-6)
+                return
+            assert started[-1]["watchdog_hz"] == hz and motion["end_reason"] == "watchdog"
+            fired = next(e for e in events if e["event"] == "watchdog")
+            # The last write on the watched register is the client's (command 45, its clear), before the drop.
+            assert command["t"] - 0.01 <= fired["last_write_t"] <= dropped["t"]
+            assert fired["gap_s"] >= 1.0 / hz
+            # At rest from at most 0.1 m/s at the program stop's 4 m/s^2.
+            assert motion["end_t"] - fired["t"] <= 0.1 / 4.0 + 0.003
+            assert pose[0] - motion["samples"][-1][1] < 0.08 - 0.04   # far from the end of the path
         finally:
             control.disconnect()

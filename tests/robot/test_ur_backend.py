@@ -15,6 +15,7 @@ from robot.arm_lock import ArmBusy
 from robot.base import ConnectionLost, PathSegment, ProtectiveStop, RobotError
 from robot.config import RobotConfig
 from robot.emulator.process import EmulatorProcess
+from robot.moves import JointMove
 from robot.ur_backend import WATCHDOG_HZ, URRobot, build_movel_path
 from tests.helpers import distance_to_polyline
 
@@ -301,21 +302,31 @@ def test_wrong_mode_gives_a_clear_error(host, kwargs, error, message):
                 arm.connect()
 
 
-def test_watchdog_is_set_after_every_script_upload(emulator, ready):
+def test_every_script_has_the_watchdog_before_its_path_starts(emulator, ready):
+    # A moveL path, then a movePath with a joint move: each call uploads a new control script. Each of
+    # them has the watchdog from its start, before the command that starts its path; the backend sets it
+    # again after the call.
     emulator.request("clear")
     T_start = ready.get_tcp_pose()
+    q_start = ready.get_joints()
     T_end = T_start.copy()
     T_end[:3, 3] += (0.0, 0.0, 0.01)
-    for T in (T_end, T_start):
-        assert ready.move_path([PathSegment([T], 0.25, 2.5)]).ok
+    assert ready.move_path([PathSegment([T_end], 0.25, 2.5)]).ok
+    assert ready.move_path([JointMove([q_start], 1.0, 2.0), PathSegment([T_start], 0.25, 2.5)]).ok
     events = emulator.events()
-    started = [e["t"] for e in events if e["event"] == "program_started"]
-    armed = [(e["t"], e["min_frequency_hz"]) for e in events
-             if e["event"] == "command" and e["name"] == "set_watchdog"]
-    assert len(started) == 2
-    for t_start in started:   # each new script gets the full watchdog, after it started
-        assert any(t > t_start and hz == WATCHDOG_HZ for t, hz in armed)
-    assert not [e for e in events if e["event"] == "watchdog"]   # kicked all along
+    started = [e for e in events if e["event"] == "program_started"]
+    commands = [e for e in events if e["event"] == "command" and e["name"] in ("move_path", "set_watchdog")]
+    assert [e["path_targets"] for e in started] == [1, 2]
+    for k, program in enumerate(started):
+        assert program["watchdog_hz"] == WATCHDOG_HZ
+        after = [e for e in commands if e["t"] >= program["t"]
+                 and (k + 1 == len(started) or e["t"] < started[k + 1]["t"])]
+        # (then, before the next call, the relaxed watchdog for the upload)
+        assert [e["name"] for e in after[:2]] == ["move_path", "set_watchdog"]
+        assert after[1]["min_frequency_hz"] == WATCHDOG_HZ
+    assert not [e for e in events if e["event"] == "watchdog"], [   # kicked all along
+        e for e in events if e["event"] in ("program_started", "program_stopped", "watchdog")
+        or e["event"] == "command" and e["name"] != "cmd_11"]
     info = ready.info()
     assert info["backend"] == "ur" and info["host"] == HOST and info["model"] == "ur5e"
     assert info["version"].startswith("URSoftware 5.11.1") and info["serial"] == "20185500000"
