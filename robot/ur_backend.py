@@ -49,11 +49,16 @@ built-in script for the controller's PolyScope version (``script_client.ScriptCl
 text the client would send) with one statement added to its body before the main loop that reads the
 commands, ``rtde_set_watchdog("input_int_register_0", WATCHDOG_HZ, "stop")``. The controller runs it as
 the program starts, before it can read command 45, so every path has the watchdog from its first
-instant; the client's own command writes (45, then the clear) update the watched register, and the kicks
-go on once the call returns (10-20 ms after the program starts in the emulator's record). The bound above
-holds from a path's first instant: a link dropped as the path starts stops the arm 1 / WATCHDOG_HZ after
-the client's last write (tests/robot/test_fault_matrix.py). Should the client fail to read the file it
-silently uploads its built-in script; the ``setWatchdog`` after the call still arms that one.
+instant. Until the kicks resume after the call, the client's own writes update the watched register:
+command 45 reached the script 4-13 ms (median 7) after it started, the ``setWatchdog`` after the call
+16-99 ms (median 56) after command 45, with a clear after each (30 paths, one core, load 8), far inside
+STALL_BUDGET_S. The bound above holds from a path's first instant: deftrack killed 6-21 ms (median 10)
+after a path started, every time before that ``setWatchdog``, had the arm at rest 276-283 ms after its
+last write (8 runs, load 8; tests/robot/test_fault_matrix.py), and a link dropped 50 ms into a path with
+no ``setWatchdog`` sent stops it 1 / WATCHDOG_HZ after the client's last write where the built-in script
+runs it to its end (tests/robot/test_emulator.py). Should the client fail
+to read the file it silently uploads its built-in script; the ``setWatchdog`` after the call still arms
+that one.
 """
 
 from __future__ import annotations

@@ -240,6 +240,40 @@ def test_killed_mid_cut(arm, config_file, tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.suffix == ".json" or p.name.endswith(".tmp")]
 
 
+def test_killed_as_the_path_starts(arm, config_file, tmp_path):
+    # SIGKILL as soon as the emulator's record shows the arm moving (polled as fast as its control channel
+    # answers): as close to command 45 as this harness gets, in the window between it and the setWatchdog
+    # sent after the path call, where ur_rtde's built-in script had no watchdog (6-21 ms after the start,
+    # before that setWatchdog in 8 runs of 8 at load 8). The path's script must have had the watchdog from
+    # its start, and the arm stops within the bound of the last write.
+    proc = start_loaded_guide(config_file, tmp_path)
+    try:
+        t0 = arm.state()["t0_monotonic"]
+        go(proc)
+        deadline = time.monotonic() + GUIDE_START_TIMEOUT_S
+        while not arm.state()["moving"]:
+            if proc.poll() is not None:
+                out, err = proc.communicate()
+                pytest.fail(f"deftrack-guide exited ({proc.returncode}) before the arm moved: {err[-500:]}")
+            assert time.monotonic() < deadline, "timed out waiting for the arm to move"
+        proc.send_signal(signal.SIGKILL)
+        kill_t = time.monotonic() - t0
+        proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    motion = wait_for(lambda: [m for m in arm.motions() if m["end_t"] is not None], 5, None, "the stop")[0]
+    events = arm.events()
+    started = [e for e in events if e["event"] == "program_started"]
+    assert started, (len(events), events[:20], events[-20:])
+    program = started[-1]
+    assert program["path_targets"] == len(motion["targets"]) and program["watchdog_hz"] == WATCHDOG_HZ
+    assert program["t"] < motion["start_t"] <= kill_t
+    assert_stopped_by_watchdog(arm, motion, kill_t)
+    assert where_stopped(motion) < phases(motion)["approach"][1]   # stopped on the approach, near its start
+    assert not [p for p in tmp_path.iterdir() if p.suffix == ".json" or p.name.endswith(".tmp")]
+
+
 def where_stopped_now(motion: dict) -> float:
     """Path-length fraction of the latest sample of a motion still running."""
     return where_stopped({**motion, "end_t": motion["end_t"] or -1.0})
