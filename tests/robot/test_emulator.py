@@ -155,7 +155,8 @@ def test_receive_interface_reads_start_joints_and_consistent_tcp(emulator):
 def test_control_interface_connects_and_runs_its_program(emulator, clients):
     control, receive = clients
     assert control.isConnected() and control.isProgramRunning()
-    assert receive.getRuntimeState() == 2
+    # The receive connection's data can trail the control connection's by a few ms: poll.
+    assert wait_for(lambda: receive.getRuntimeState() == 2, 1.0)
     names = [e["command"] for e in emulator.events() if e["event"] == "dashboard"]
     assert "PolyscopeVersion" in names and "get serial number" in names
     # Not 127.0.0.1, so the client asks about remote control.
