@@ -445,13 +445,19 @@ def _minimize_in_box(f: Callable[[np.ndarray], float], lo: np.ndarray, hi: np.nd
     return x
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """``np.cross(a, b)`` over the last axis (length 3, broadcast), written out: the same products and
     differences, without ``np.cross``'s axis handling, which costs more than the arithmetic on the few
-    thousand rows of a data set (it was a fifth of a refinement's time)."""
+    thousand rows of a data set (it was a fifth of a refinement's time). With ``out`` (last axis 3, e.g.
+    three columns of a larger array) the components are written into it, without stacking."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    if out is None:
+        return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def _corner_jacobian(views: Views, X_inv: np.ndarray, Y: np.ndarray, project: Projector, setup: str
@@ -490,23 +496,13 @@ def _residual_jacobian(views: Views, X: np.ndarray, Y: np.ndarray, project: Proj
     px, dpx = project.from_camera(p_camera, jacobian=True)
     # inv(X exp(dx)) = exp(-dx) inv(X): a point p moves by -(w x p + v) = skew(p) w - v.
     # Y exp(dy): the board point P moves by R (w x P + v) = -R skew(P) w + R v.
-    # (A row a times skew(b) is cross(a, b); written column by column into the result, the same products
-    # and differences as :func:`_cross`, without its stacking and the concatenation.)
+    # (A row a times skew(b) is cross(a, b); written column by column into the result, without stacking
+    # and concatenating. -cross(a, b) is cross(b, a): the same products, exactly.)
     dpx_R = dpx @ R
     J = np.empty((len(px), 2, 12))
-    a0, a1, a2 = dpx[:, :, 0], dpx[:, :, 1], dpx[:, :, 2]
-    b0, b1, b2 = p_camera[:, None, 0], p_camera[:, None, 1], p_camera[:, None, 2]
-    J[:, :, 0] = a1 * b2 - a2 * b1
-    J[:, :, 1] = a2 * b0 - a0 * b2
-    J[:, :, 2] = a0 * b1 - a1 * b0
+    _cross(dpx, p_camera[:, None, :], out=J[:, :, 0:3])
     np.negative(dpx, out=J[:, :, 3:6])
-    a0, a1, a2 = dpx_R[:, :, 0], dpx_R[:, :, 1], dpx_R[:, :, 2]
-    P = views.points_board_m
-    b0, b1, b2 = P[:, None, 0], P[:, None, 1], P[:, None, 2]
-    # -cross(dpx_R, P): the differences taken the other way round, which is exactly their negation.
-    J[:, :, 6] = a2 * b1 - a1 * b2
-    J[:, :, 7] = a0 * b2 - a2 * b0
-    J[:, :, 8] = a1 * b0 - a0 * b1
+    _cross(views.points_board_m[:, None, :], dpx_R, out=J[:, :, 6:9])
     J[:, :, 9:12] = dpx_R
     return px, J
 

@@ -180,7 +180,7 @@ class Poly:
         # The normal equations summed and solved in one compiled call (``kernels.poly_fit``): numpy's and
         # OpenCV's own overhead per call was most of the cost of a fit to a hundred points, and the curve
         # choice makes several per frame.
-        self.c, self.h, ok, coef, G, b = kernels.poly_fit(_floats(t), _floats(s), int(degree))
+        self.c, self.h, ok, coef, G, b = kernels.poly_fit(kernels.float_vector(t), kernels.float_vector(s), int(degree))
         if not ok:
             coef = np.linalg.lstsq(G, b, rcond=None)[0]
         self.coef = coef
@@ -190,12 +190,7 @@ class Poly:
         # Horner's scheme (``kernels.poly_eval``): the curve is evaluated several times per frame on every
         # scan line.
         t = np.asarray(t, dtype=np.float64)
-        return kernels.poly_eval(_floats(t), self.c, self.h, self.coef).reshape(t.shape)
-
-
-def _floats(values: np.ndarray) -> np.ndarray:
-    """(N,) C-contiguous float64 of ``values`` (a kernel's argument type)."""
-    return np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+        return kernels.poly_eval(kernels.float_vector(t), self.c, self.h, self.coef).reshape(t.shape)
 
 
 def clamp(values: np.ndarray, lo: float, hi: float) -> np.ndarray:

@@ -807,6 +807,12 @@ def hull_candidates(pq, rows):  # pragma: no cover - compiled
     return out
 
 
+def float_vector(values: np.ndarray) -> np.ndarray:
+    """(N,) C-contiguous float64 of ``values``: the one type the kernels' 1-D float arguments are compiled
+    for (see warm_up)."""
+    return np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+
+
 def writable(a: np.ndarray) -> np.ndarray:
     """``a`` itself, or a copy when it is read-only (a frame decoded straight from a buffer): numba
     compiles a kernel apart for read-only arrays, and ``warm_up`` prepares the writable ones only."""

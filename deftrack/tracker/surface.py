@@ -163,11 +163,6 @@ def _frame_from_normal(n: np.ndarray) -> np.ndarray:
     return kernels.frame_from_normal(np.ascontiguousarray(n, dtype=np.float64))
 
 
-def _vector(values: np.ndarray) -> np.ndarray:
-    """(N,) C-contiguous float64 of ``values`` (a kernel's argument type)."""
-    return np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
-
-
 def _mean_of(values: np.ndarray, rows: np.ndarray) -> float:
     """The mean of (M,) ``values`` over the (M,) bool ``rows`` (np.mean's overhead exceeds the work)."""
     return float(values[rows].sum()) / max(int(np.count_nonzero(rows)), 1)
@@ -244,11 +239,13 @@ class Surface:
 
     def point_at(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(N, 3) the surface points over (p, q), camera frame, metres."""
-        return kernels.surface_points(_vector(p), _vector(q), self.R_camera_surface, self.origin_camera_m, self.coef)
+        return kernels.surface_points(kernels.float_vector(p), kernels.float_vector(q), self.R_camera_surface,
+                                      self.origin_camera_m, self.coef)
 
     def normal_at(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(N, 3) unit surface normals over (p, q), out of the object, camera frame."""
-        return kernels.surface_normals(_vector(p), _vector(q), self.R_camera_surface, self.coef)
+        return kernels.surface_normals(kernels.float_vector(p), kernels.float_vector(q), self.R_camera_surface,
+                                       self.coef)
 
     def intersect(self, rays: np.ndarray, below_m: np.ndarray | float = 0.0) -> np.ndarray:
         """(N, 3) where rays (N, 3), z = 1, meet the surface lowered by ``below_m`` (N,), camera frame.
@@ -256,7 +253,7 @@ class Surface:
         Newton's method on the ray parameter (a dome); a plane needs one step, or none when it is the
         frame's own (p, q) plane, as the fitted planes are: the start is then exact."""
         rays = np.ascontiguousarray(rays, dtype=np.float64).reshape(-1, 3)
-        d = _vector(np.broadcast_to(np.asarray(below_m, dtype=np.float64), (rays.shape[0],)))
+        d = kernels.float_vector(np.broadcast_to(np.asarray(below_m, dtype=np.float64), (rays.shape[0],)))
         steps = 4 if self.kind == "dome" else (1 if self.coef[1] or self.coef[2] else 0)
         # Newton's method on h(t) = o_h + t * r_h = height(p(t), q(t)) - d, in one compiled pass.
         return kernels.surface_intersect(rays, d, self.R_camera_surface, self.origin_camera_m, self.coef, steps)
