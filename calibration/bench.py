@@ -11,8 +11,12 @@ of the solved transform, medians over seeds, for both set-ups.
 data with the code of another checkout (the path before a change) side by side and prints how far apart
 their leave-one-out figures are. Medians and the load average: the machine may be shared and its
 timings noisy. ``wall_s`` is the solve's own time (reading the set included, imports not); ``import_s``
-the imports before it and ``process_s`` the whole fresh process, as a command line pays it. A cold run
-detects every image (an empty detection cache), a warm one finds every detection cached.
+the imports before it and ``process_s`` the whole fresh process of that timing script. A cold run
+detects every image (an empty detection cache), a warm one finds every detection cached. Then the
+command itself, ``deftrack-calibrate solve SET --out FILE`` (``calibration.cli.main``, as its console
+script runs it: every import it makes, the table and the file written), in fresh processes with a cold
+cache, this tree's and the baseline's alternately: wall and CPU time of the whole process, median and
+fastest.
 
 Data: rendered views of the 10 x 7 ChArUco board (640 x 480, image noise putting corners about 0.2 px
 RMS off), robot poses with 0.05 mm / 0.01 deg noise per axis.
@@ -153,6 +157,43 @@ def speed(trees: dict[str, Path], repeats: int, samples: int) -> dict:
     return out
 
 
+#: ``deftrack-calibrate solve`` as its console script runs it (argv[1:] its arguments), in a fresh process.
+_CLI_SOLVE = "import sys; from calibration.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def command_speed(trees: dict[str, Path], repeats: int, samples: int) -> dict:
+    """{label: [(wall s, CPU s) per run]}: the whole ``deftrack-calibrate solve`` process on one synthetic set
+    (the one :func:`speed` times), cold detection cache, the trees alternately (each round in another order)."""
+    out: dict = {}
+    labels = list(trees)
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "set"
+        make_synthetic_dataset(data, SyntheticSpec(setup="eye_to_hand", samples=samples, seed=1000))
+        for k in range(repeats):
+            for label in labels[k % len(labels):] + labels[:k % len(labels)]:
+                env = dict(os.environ, PYTHONPATH=str(trees[label]),
+                           DEFTRACK_CACHE_DIR=str(Path(tmp) / f"cold_cache_{k}_{label}"))
+                before = os.times()
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-c", _CLI_SOLVE, "solve", str(data), "--out",
+                                str(Path(tmp) / f"calib_{k}_{label}.yaml")], env=env, check=True,
+                               capture_output=True, text=True, timeout=600, cwd=tmp)
+                wall = time.perf_counter() - t0
+                after = os.times()
+                cpu = (after.children_user - before.children_user) + (after.children_system - before.children_system)
+                out.setdefault(label, []).append((wall, cpu))
+    return out
+
+
+def print_command_speed(res: dict, samples: int) -> None:
+    print(f"\ndeftrack-calibrate solve SET --out FILE, the whole process ({samples} samples, leave-one-out, cold "
+          f"detection cache), {len(next(iter(res.values())))} fresh processes each, alternately")
+    print(f"{'code':<10}{'process_s':>10}{'fastest':>9}{'cpu_s':>7}")
+    for label, runs in res.items():
+        wall, cpu = np.array(runs).T
+        print(f"{label:<10}{np.median(wall):>10.2f}{wall.min():>9.2f}{np.median(cpu):>7.2f}")
+
+
 def print_speed(res: dict, samples: int, load_before: tuple, load_after: tuple) -> None:
     cpus = len(os.sched_getaffinity(0))
     print(f"solve with leave-one-out, {samples} synthetic samples (eye_to_hand), reading the set included; medians "
@@ -160,21 +201,22 @@ def print_speed(res: dict, samples: int, load_before: tuple, load_after: tuple) 
     print(f"load average (1, 5, 15 min) before {', '.join(f'{v:.2f}' for v in load_before)}, after "
           f"{', '.join(f'{v:.2f}' for v in load_after)}")
     print(f"{'code':<10}{'blas':>8}{'threads':>8}{'cache':>6}{'wall_s':>8}{'cpu_s':>7}{'min_wall':>9}{'detect_s':>9}"
-          f"{'loo_s':>7}{'import_s':>9}{'process_s':>10}{'chosen':>10}{'loo_px':>8}{'err_mm':>8}{'err_deg':>8}")
+          f"{'loo_s':>7}{'import_s':>9}{'process_s':>10}{'min_proc':>9}{'chosen':>10}{'loo_px':>8}{'err_mm':>8}"
+          f"{'err_deg':>8}")
     for (label, threads, workers, cache), runs in res.items():
         med = {k: float(np.median([r.get(k, np.nan) for r in runs]))
                for k in ("wall_s", "cpu_s", "detect_s", "loo_s", "import_s", "process_s", "loo_px", "error_mm",
                          "error_deg")}
         print(f"{label:<10}{threads:>8}{workers:>8}{cache:>6}{med['wall_s']:>8.2f}{med['cpu_s']:>7.2f}"
               f"{min(r['wall_s'] for r in runs):>9.2f}{med['detect_s']:>9.2f}{med['loo_s']:>7.2f}"
-              f"{med['import_s']:>9.2f}{med['process_s']:>10.2f}"
+              f"{med['import_s']:>9.2f}{med['process_s']:>10.2f}{min(r['process_s'] for r in runs):>9.2f}"
               f"{runs[-1]['method']:>10}{med['loo_px']:>8.3f}{med['error_mm']:>8.3f}{med['error_deg']:>8.4f}")
     print("wall_s, cpu_s: reading the set and solving (the solve's own figure, imports not counted); detect_s: "
           "reading and detecting the images; loo_s: the leave-one-out folds; the rest of wall_s is the solves on "
           "all images and the checks; import_s: importing numpy, OpenCV and the solve's modules; process_s: the "
-          "whole fresh process as a command pays it (interpreter start, imports, solve, exit). Wall times, "
-          "medians. cache: cold = an empty detection cache every run (every image detected), warm = every "
-          "image's detection already cached by an earlier run")
+          "whole fresh process of the timing script (interpreter start, imports, solve, exit); min_wall, min_proc: "
+          "the fastest run's. Wall times, medians. cache: cold = an empty detection cache every run (every image "
+          "detected), warm = every image's detection already cached by an earlier run")
     firsts = {key[0]: runs[0] for key, runs in res.items()}
     if "baseline" in firsts and "loo_all" in firsts["baseline"]:
         this, base = firsts["this"]["loo_all"], firsts["baseline"]["loo_all"]
@@ -212,6 +254,8 @@ def main(argv: list[str] | None = None) -> int:
         load_before = os.getloadavg()
         res = speed(trees, args.repeats, args.samples)
         print_speed(res, args.samples, load_before, os.getloadavg())
+        print_command_speed(command_speed(trees, args.repeats, args.samples), args.samples)
+        print(f"load average after {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
         return 0
     setups = ("eye_to_hand", "eye_in_hand") if args.setup == "both" else (args.setup,)
     res = run(setups, args.seeds, args.samples, args.noise_sigma, args.robot_noise_mm, args.robot_noise_deg)

@@ -23,9 +23,9 @@ import numpy as np
 import yaml
 
 from calibration.board import BoardSpec, load_board
+from calibration.capture_options import CaptureOptions
 from calibration.dataset import DatasetWriter
 from calibration.detect import BoardDetector
-from calibration.model import setup_error
 from calibration.realsense_camera import RealSenseCalibrationCamera
 from calibration.sim_camera import RobotSimCamera, SimCamera
 from calibration.synthetic import cell_around_robot, default_board, default_intrinsics
@@ -53,37 +53,6 @@ class CaptureCamera(Protocol):
     intrinsics: Intrinsics
 
     def grab(self, frames: int = 1) -> np.ndarray: ...
-
-
-@dataclass
-class CaptureOptions:
-    setup: str = "eye_to_hand"
-    #: ``auto``, ``manual``, or a YAML file with a list of UR pose vectors (TCP, base frame).
-    poses: str = "auto"
-    count: int = 20
-    rotation_deg: float = 25.0
-    translation_m: float = 0.1
-    #: Rotations turn about this point on the tool z axis (m from the TCP): the board (eye-to-hand, TCP on
-    #: the board) or the point the camera looks at (eye-in-hand). None: 0 eye-to-hand, 0.4 eye-in-hand.
-    pivot_m: float | None = None
-    speed_mps: float = 0.1
-    accel_mps2: float = 0.3
-    settle_s: float = 0.3
-    frames: int = 3
-    #: No joint may turn further than this from the start configuration (rad).
-    max_joint_excursion_rad: float = 1.5
-    model: str = "ur5e"
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.setup not in ("eye_to_hand", "eye_in_hand"):
-            raise setup_error(self.setup, CalibrationError)
-        if not 0 < self.speed_mps <= 0.25:
-            raise CalibrationError(f"speed_mps must be in (0, 0.25] m/s, got {self.speed_mps}")
-        if self.count < 3:
-            raise CalibrationError(f"count must be at least 3, got {self.count}")
-        if self.frames < 1:
-            raise CalibrationError(f"frames must be at least 1, got {self.frames}")
 
 
 @dataclass

@@ -30,37 +30,29 @@ check of deftrack-guide first; a dry run that moves nothing without --execute)::
 from __future__ import annotations
 
 import argparse
-import json
-import logging
+import importlib
 import sys
 from dataclasses import fields, replace
 
-import numpy as np
-
-from calibration.board import load_board
-from calibration.calib_file import HandEyeCalibration, check_output_path, load_calibration, save_calibration
-from calibration.capture import capture_from_cli
-from calibration.check import check_calibration
-from calibration.config import load_calibration_settings, load_motion_settings
-from calibration.dataset import load_dataset
-from calibration.frame_input import flange_pose_from_robot, live_frame, recording_frame
-from calibration.hover import board_point_in_base, print_hover, run_hover
-from calibration.solve import ALL_METHODS, SolveOptions, report_to_calibration, solve_dataset
-from calibration.verify import VerifyReport, print_verify_table, verify_calibration, verify_frame
-from deftrack.core.cli import (
-    EXIT_FAILED,
-    EXIT_OK,
-    add_common_options,
-    join_pose_values,
-    parse_args,
-    parse_pose,
-    run_cli,
-)
+from calibration.config import load_calibration_settings
+from deftrack.core.cli import add_common_options, join_pose_values, parse_args, run_cli
 from deftrack.core.errors import ConfigError
-from deftrack.core.runs import default_runs_dir, new_record_path, writable_runs_dir
 from robot.config import UR_MODELS
 
 PROG = "deftrack-calibrate"
+
+#: The module that does each subcommand's work (its ``run(args)``), imported only when that subcommand runs:
+#: a solve, check or verify of a sample set then loads numpy, OpenCV and YAML but not the robot's kinematics
+#: (Pinocchio, numba) nor the camera and recording readers, which cost a second of start-up. This table is
+#: the one place the package imports by name (tests/test_layers.py checks its entries against the layers).
+COMMAND_MODULES: dict[str, str] = {
+    "capture": "calibration.commands.capture",
+    "solve": "calibration.commands.solve",
+    "check": "calibration.commands.check",
+    "verify": "calibration.commands.verify",
+    "verify one frame": "calibration.commands.verify_frame",
+    "verify --hover": "calibration.commands.hover",
+}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -189,158 +181,35 @@ def apply_config(args: argparse.Namespace) -> argparse.Namespace:
     return args
 
 
-def _fmt(v: float | None, spec: str = ".3f") -> str:
-    return "-" if v is None or not np.isfinite(v) else format(v, spec)
-
-
-def print_solve_table(report: object) -> None:
-    """The per-method table for people."""
-    print(f"setup {report.setup}: {len(report.samples_used)} samples used, {len(report.samples_rejected)} rejected")
-    for name, reason in report.samples_rejected:
-        print(f"  rejected {name}: {reason}")
-    print(f"{'method':<12}{'rot_deg':>9}{'trans_mm':>10}{'scatter_mm':>12}{'reproj_px':>11}{'loo_px':>9}"
-          f"{'score':>8}")
-    for name, m in report.methods.items():
-        if m.error:
-            print(f"{name:<12}  failed: {m.error}")
-            continue
-        mark = " *" if name == report.method else ""
-        print(f"{name:<12}{_fmt(m.rotation_deg):>9}{_fmt(m.translation_mm):>10}{_fmt(m.scatter_mm):>12}"
-              f"{_fmt(m.reprojection_rms_px):>11}{_fmt(m.loo_rms_px):>9}{_fmt(m.score):>8}{mark}")
-        if m.excluded:
-            print(f"{'':<12}  not chosen: {m.excluded}")
-    if np.isfinite(report.best.loo_rms_px):
-        print(f"chosen: {report.method} (lowest loo_px: predicts the corners of an image left out of the solve "
-              f"{report.best.loo_rms_px:.2f} px RMS)")
-    else:
-        print(f"chosen: {report.method} (lowest score: corner residuals in units of the fitted noise; "
-              "no leave-one-out was run)")
-    refined = report.methods.get("refined")
-    if refined is not None and refined.noise is not None:
-        print(f"robot noise fitted: {refined.noise.robot_sigma_m * 1000.0:.3f} mm, "
-              f"{refined.noise.robot_sigma_deg:.3f} deg per axis; corners {refined.noise.pixel_sigma_px:.2f} px")
-        print(f"refined standard error: {_fmt(refined.std_translation_mm)} mm, "
-              f"{_fmt(refined.std_rotation_deg, '.4f')} deg")
-    for w in report.warnings:
-        print(f"warning: {w}")
-    print(f"{report.key}:")
-    for row in report.X:
-        print("  [" + ", ".join(f"{v: .6f}" for v in row) + "]")
-
-
-def run_solve(args: argparse.Namespace) -> int:
-    check_output_path(args.out)
-    methods = ALL_METHODS if not args.methods else tuple(m.strip() for m in args.methods.split(","))
-    options = SolveOptions(methods=methods, robot_sigma_mm=args.robot_sigma_mm,
-                           robot_sigma_deg=args.robot_sigma_deg, leave_one_out=not args.no_loo)
-    dataset = load_dataset(args.dataset)
-    report = solve_dataset(dataset, options)
-    save_calibration(args.out, report_to_calibration(report, dataset))
-    logging.getLogger(PROG).info("wrote %s", args.out)
-    if args.json:
-        print(json.dumps(report.to_dict()))
-    else:
-        print_solve_table(report)
-        for reason in report.reasons:
-            print(f"untrusted: {reason}")
-        print(f"wrote {args.out}" + ("" if report.trusted else " (marked trusted: false)"))
-    # Exit 1: the file is written, but marked untrusted; a script can tell from the code alone.
-    return EXIT_OK if report.trusted else EXIT_FAILED
-
-
-def run_check(args: argparse.Namespace) -> int:
-    report = check_calibration(load_calibration(args.calibration), load_dataset(args.dataset),
-                               max_scatter_mm=args.max_scatter_mm, max_moved_mm=args.max_moved_mm,
-                               max_moved_deg=args.max_moved_deg)
-    if args.json:
-        print(json.dumps(report.to_dict()))
-    else:
-        print(f"{report.samples_used} samples: board scatter {report.scatter_mm:.2f} mm, "
-              f"reprojection {report.reprojection_rms_px:.2f} px"
-              + (f", fresh solve differs by {report.moved_mm:.2f} mm / {report.moved_deg:.3f} deg"
-                 if report.moved_mm is not None else ""))
-        print("recalibrate: " + ("; ".join(report.reasons) if report.recalibrate else "no, the calibration holds"))
-    # A script can tell from the exit code alone whether the camera must be recalibrated.
-    return EXIT_FAILED if report.recalibrate else EXIT_OK
-
-
-def run_hover_test(args: argparse.Namespace) -> int:
-    safety, trajectory = load_motion_settings(args.config)
-    robot_cfg = replace(args.robot_config, backend=args.robot, host=args.host, model=args.model)
-    calib, dataset = load_calibration(args.calibration), load_dataset(args.dataset)
-    flange = None if args.flange_pose is None else parse_pose(args.flange_pose)
-    target = board_point_in_base(calib, dataset, corner=args.corner, sample=args.sample, image=args.image,
-                                 T_base_flange_image=flange)
-    record = args.record
-    if record is None and args.execute:
-        record = new_record_path(writable_runs_dir(default_runs_dir()), "hover")
-    run = run_hover(calib, target, robot_cfg, safety, trajectory, args.height_m, execute=args.execute,
-                    dwell_s=args.dwell_s, allow_untrusted=args.allow_untrusted, record_path=record)
-    _report(args, run, print_hover)
-    if record is not None:
-        print(f"run record: {record}", file=sys.stderr if args.json else sys.stdout)
-    return EXIT_OK if run.ok else EXIT_FAILED
-
-
-def run_verify(args: argparse.Namespace) -> int:
+def command_of(args: argparse.Namespace) -> str:
+    """The :data:`COMMAND_MODULES` entry the parsed options ask for (verify: on a sample set, on one frame of
+    a recording or the camera, or the hover test); a verify without what it needs is a :class:`ConfigError`."""
+    if args.command != "verify":
+        return args.command
     if args.hover:
-        return run_hover_test(args)
+        return "verify --hover"
     if args.out is None:
         raise ConfigError("verify: --out FOLDER is required for the verify images (or pass --hover)")
-    calib = load_calibration(args.calibration)
     sources = [name for name, given in (("a sample set", args.dataset), ("--recording", args.recording),
                                         ("--camera", args.live_camera)) if given]
     if len(sources) != 1:
         raise ConfigError("verify: give one of a sample set folder, --recording FILE or --camera realsense"
                           + (f" (got {' and '.join(sources)})" if sources else ""))
-    if args.dataset:
-        report = verify_calibration(calib, load_dataset(args.dataset), args.out,
-                                    max_rms_px=args.max_px, max_rms_mm=args.max_mm)
-    else:
-        report = _verify_one_frame(args, calib)
-    _report(args, report, print_verify_table)
-    return EXIT_FAILED if report.recalibrate else EXIT_OK
+    return "verify" if args.dataset else "verify one frame"
 
 
-def _verify_one_frame(args: argparse.Namespace, calib: HandEyeCalibration) -> VerifyReport:
-    """``verify`` on frame --frame of --recording or on the live camera, at --flange-pose or the robot's."""
-    if args.flange_pose is not None:
-        T_base_flange = parse_pose(args.flange_pose)
-    elif args.robot_given:
-        T_base_flange = None  # read once the frame is taken, as close to it as possible
-    else:
-        raise ConfigError("verify on one frame: give the flange pose it was taken at (--flange-pose "
-                          "x,y,z,rx,ry,rz) or read it from the robot (--robot ur --host ADDRESS)")
-    T_flange_tcp = None if args.frame_tcp_offset is None else parse_pose(args.frame_tcp_offset, "--tcp-offset")
-    board = load_board(args.frame_board) if args.frame_board else None
-    frame = recording_frame(args.recording, args.frame) if args.recording else live_frame()
-    if T_base_flange is None:
-        T_base_flange = flange_pose_from_robot(replace(args.robot_config, backend=args.robot, host=args.host,
-                                                       model=args.model))
-    return verify_frame(calib, frame.gray, frame.intrinsics, T_base_flange, args.out, frame.name, board=board,
-                        T_flange_tcp=T_flange_tcp, max_rms_px=args.max_px, max_rms_mm=args.max_mm)
-
-
-def _report(args: argparse.Namespace, result, print_text) -> None:
-    """``result`` as one JSON object with ``--json``, else as ``print_text`` writes it for a person."""
-    if args.json:
-        print(json.dumps(result.to_dict()))
-    else:
-        print_text(result)
-
-
-def run_capture(args: argparse.Namespace) -> int:
-    opts = args.settings.capture_options(args.model)
-    result = capture_from_cli(args.robot, args.host, args.camera, args.out, opts, args.board or None,
-                              args.tcp_offset)
-    print(f"captured {result.stored} samples into {args.out} ({result.dropped} views dropped, "
-          f"{result.skipped} poses skipped as unreachable)")
-    return 0
+def run_command(args: argparse.Namespace) -> int:
+    """The chosen subcommand's exit code, its module imported now (see :data:`COMMAND_MODULES`)."""
+    args = apply_config(args)
+    return importlib.import_module(COMMAND_MODULES[command_of(args)]).run(args)
 
 
 def main(argv: list[str] | None = None) -> int:
     # Capture reports each sample as it goes, so INFO is shown by default.
     argv = join_pose_values(list(sys.argv[1:] if argv is None else argv))
     args = parse_args(_parser(), argv, default_verbosity=1)
-    commands = {"solve": run_solve, "check": run_check, "capture": run_capture, "verify": run_verify}
-    return run_cli(PROG, lambda: commands[args.command](apply_config(args)))
+    return run_cli(PROG, lambda: run_command(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Literal
 
-from calibration.capture import CaptureOptions
+from calibration.capture_options import CaptureOptions
 from calibration.solve import SolveOptions
 from deftrack.core.errors import CalibrationError, ConfigError
 from deftrack.core.sections import read_sections, section_from_mapping

@@ -11,6 +11,14 @@ Bottom to top:
 
 An import inside a function is allowed only for an optional hardware or viewer SDK, so that the tracker
 and the dry run never need a device, and it says so in a comment on its line or the line before.
+
+One exception, for start-up time (what a user of a command line waits for, as git and pip do): a CLI
+module (one named ``cli``) may name each subcommand's handler module in one table of strings, a
+module-level ``COMMAND_MODULES = {subcommand: "package.module", ...}``, and import only the chosen one with
+``importlib.import_module(COMMAND_MODULES[...])``. Each module named there counts as an import of it by the
+CLI module, at module level, and is checked against the layers like one; it must be a module of the
+project. That table is the only place a module may be imported by name: any other call of
+``importlib.import_module`` or ``__import__``, or a table anywhere but in a CLI module, is a violation.
 """
 
 from __future__ import annotations
@@ -44,6 +52,10 @@ ALLOWED: dict[str, set[str]] = {
     "app": {"core", "sources", "tracker", "robot", "synthetic", "calibration"},
 }
 #: Top-level modules that may be imported inside a function: hardware SDKs and optional viewers.
+#: The one table of modules imported by name (see the module docstring), and the module name it may be in.
+TABLE_NAME, TABLE_MODULE = "COMMAND_MODULES", "cli"
+#: Calls that import a module by name.
+IMPORT_CALLS = {"import_module", "__import__"}
 LAZY_OK = {"pyrealsense2", "rtde_control", "rtde_receive", "rtde_io", "dashboard_client", "script_client", "rerun",
            "matplotlib"}
 
@@ -97,6 +109,40 @@ def _imports(tree: ast.AST, module: str, is_package: bool):
     yield from visit(tree, False)
 
 
+def _table_entries(tree: ast.Module) -> list[tuple[ast.AST, object]]:
+    """(node, value) of every entry of a module-level ``COMMAND_MODULES`` table (a dict)."""
+    entries: list[tuple[ast.AST, object]] = []
+    for node in tree.body:
+        target = node.targets[0] if isinstance(node, ast.Assign) and len(node.targets) == 1 else getattr(
+            node, "target", None) if isinstance(node, ast.AnnAssign) else None
+        if isinstance(target, ast.Name) and target.id == TABLE_NAME:
+            if not isinstance(node.value, ast.Dict):
+                entries.append((node, None))
+                continue
+            entries += [(v, v.value if isinstance(v, ast.Constant) else None) for v in node.value.values]
+    return entries
+
+
+def _by_name_imports(tree: ast.AST) -> list[tuple[ast.Call, bool]]:
+    """(call, whether it imports ``COMMAND_MODULES[...]``) for every ``import_module`` / ``__import__`` call."""
+    calls = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+            if name in IMPORT_CALLS:
+                arg = node.args[0] if len(node.args) == 1 and not node.keywords else None
+                from_table = (name == "import_module" and isinstance(arg, ast.Subscript)
+                              and isinstance(arg.value, ast.Name) and arg.value.id == TABLE_NAME)
+                calls.append((node, from_table))
+    return calls
+
+
+def _is_project_module(root: Path, module: str) -> bool:
+    path = root.joinpath(*module.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+
+
 def check_layers(root: Path) -> list[Violation]:
     """Every import in ``root``'s packages that breaks the layers, or is a function-level import of
     something that is not an optional SDK, or such an import without a comment saying why."""
@@ -108,7 +154,24 @@ def check_layers(root: Path) -> list[Violation]:
             here = layer_of(module)
             source = path.read_text()
             lines = source.splitlines()
-            for node, target, in_function in _imports(ast.parse(source), module, path.name == "__init__.py"):
+            tree = ast.parse(source)
+            imports = list(_imports(tree, module, path.name == "__init__.py"))
+            table = _table_entries(tree)
+            if table and module.split(".")[-1] != TABLE_MODULE:
+                violations.append(Violation(rel, table[0][0].lineno, f"a {TABLE_NAME} table outside a CLI module "
+                                            f"(only a module named {TABLE_MODULE} may import by name)"))
+            for node, name in table:
+                if not isinstance(name, str) or name.split(".")[0] not in PACKAGES or not _is_project_module(
+                        root, name):
+                    violations.append(Violation(rel, node.lineno, f"{TABLE_NAME} entry {name!r} is not a module of "
+                                                                  "the project"))
+                else:
+                    imports.append((node, name, False))
+            for call, from_table in _by_name_imports(tree):
+                if not (from_table and table and module.split(".")[-1] == TABLE_MODULE):
+                    violations.append(Violation(rel, call.lineno, f"import by name (only of {TABLE_NAME}[...] in a "
+                                                                  "CLI module)"))
+            for node, target, in_function in imports:
                 top = target.split(".")[0]
                 if top in PACKAGES:
                     there = layer_of(target)
@@ -157,3 +220,38 @@ def test_layer_of_takes_the_longest_prefix() -> None:
     assert layer_of("deftrack.synthetic.scene") == "synthetic"
     assert layer_of("robot.emulator.server") == "robot"
     assert layer_of("numpy") is None
+
+
+def test_the_cli_table_is_checked_and_the_only_import_by_name(tmp_path: Path) -> None:
+    for package in PACKAGES:
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__", "data"))
+    cli = tmp_path / "calibration" / "cli.py"
+    text = cli.read_text()
+    lines = text.splitlines()
+    # The table's entries count as imports by calibration.cli: one naming the application breaks the layers,
+    # one naming no module is caught here rather than when that subcommand first runs.
+    solve_line = next(k for k, line in enumerate(lines, 1) if '"solve": "calibration.commands.solve"' in line)
+    check_line = next(k for k, line in enumerate(lines, 1) if '"check": "calibration.commands.check"' in line)
+    text = text.replace('"solve": "calibration.commands.solve"', '"solve": "deftrack.guide"')
+    text = text.replace('"check": "calibration.commands.check"', '"check": "calibration.commands.chekc"')
+    # An import by name other than from the table, in the CLI module itself.
+    text += '\n\ndef _planted():\n    return importlib.import_module("calibration.hover")\n'
+    cli.write_text(text)
+    planted_cli_line = len(text.splitlines())
+    # A table and an import by name in a module that is no CLI.
+    safety = tmp_path / "robot" / "safety.py"
+    body = safety.read_text()
+    body += ('\n\nCOMMAND_MODULES = {"x": "robot.config"}\n\n\n'
+             'def _planted():\n    return __import__("deftrack.guide")\n')
+    safety.write_text(body)
+    n = len(body.splitlines())
+    found = {str(v) for v in check_layers(tmp_path)}
+    assert f"calibration/cli.py:{solve_line}: calibration layer imports deftrack.guide (app layer)" in found
+    assert (f"calibration/cli.py:{check_line}: COMMAND_MODULES entry 'calibration.commands.chekc' is not a module "
+            "of the project") in found
+    assert (f"calibration/cli.py:{planted_cli_line}: import by name (only of COMMAND_MODULES[...] in a CLI module)"
+            in found)
+    assert (f"robot/safety.py:{n - 4}: a COMMAND_MODULES table outside a CLI module (only a module named cli may "
+            "import by name)") in found
+    assert f"robot/safety.py:{n}: import by name (only of COMMAND_MODULES[...] in a CLI module)" in found
+    assert len(found) == 5, found
