@@ -1,5 +1,5 @@
 """The pairwise hand-eye closed forms of OpenCV's ``calibrateHandEye`` (Park-Martin, Horaud-Dornaika,
-Andreff) computed for many subsets of the samples at once.
+Andreff, Daniilidis) computed for many subsets of the samples at once.
 
 Each of them builds one equation per pair of samples (every pair i < j) and solves them by least squares;
 OpenCV does that with a few dozen small matrix objects per pair, which made the leave-one-out folds (20
@@ -18,15 +18,16 @@ import numpy as np
 
 from calibration.model import invert_many
 
-#: The methods computed here. Tsai-Lenz and Daniilidis stay OpenCV's: OpenCV's Tsai rotation is not the exact
-#: least-squares solution of its equations (it sits about 1e-5 from it), so no reimplementation equals it.
-PAIRWISE_METHODS = ("park", "horaud", "andreff")
+#: The methods computed here. Tsai-Lenz stays OpenCV's: OpenCV's Tsai rotation is not the exact least-squares
+#: solution of its equations (it sits about 1e-5 from it), so no reimplementation equals it.
+PAIRWISE_METHODS = ("park", "horaud", "andreff", "daniilidis")
 
 
 def _quat_wxyz(R: np.ndarray) -> np.ndarray:
     """(P, 4) unit quaternions (w, x, y, z) of rotations (P, 3, 3), w >= 0, by the branch on the trace and
-    the largest diagonal term as OpenCV's (Horaud's equations pair two rotations' quaternions, so their signs
-    must agree: with w >= 0 they do, and the results are OpenCV's also for rotations past 90 deg)."""
+    the largest diagonal term as OpenCV's (Horaud's and Daniilidis' equations pair two rotations'
+    quaternions, so their signs must agree: with w >= 0 they do, and the results are OpenCV's also for
+    rotations past 90 deg)."""
     m00, m01, m02 = R[:, 0, 0], R[:, 0, 1], R[:, 0, 2]
     m10, m11, m12 = R[:, 1, 0], R[:, 1, 1], R[:, 1, 2]
     m20, m21, m22 = R[:, 2, 0], R[:, 2, 1], R[:, 2, 2]
@@ -56,6 +57,22 @@ def _rotvec(R: np.ndarray) -> np.ndarray:
     # 2 atan2(n, w) / n tends to 2 / w as the angle goes to zero.
     scale = np.where(small, 2.0 / np.where(small, w, 1.0), 2.0 * np.arctan2(n, w) / np.where(small, 1.0, n))
     return v * scale[:, None]
+
+
+def _quat_multiply(s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(m, 4) quaternion products s t of (m, 4) quaternions (w, x, y, z), each term as OpenCV's ``qmult``."""
+    s0, s1, s2, s3 = s.T
+    t0, t1, t2, t3 = t.T
+    return np.stack([s0 * t0 - s1 * t1 - s2 * t2 - s3 * t3, s0 * t1 + s1 * t0 + s2 * t3 - s3 * t2,
+                     s0 * t2 - s1 * t3 + s2 * t0 + s3 * t1, s0 * t3 + s1 * t2 - s2 * t1 + s3 * t0], axis=1)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(m, 3, 3) cross-product matrices of (m, 3) vectors."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S
 
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -166,6 +183,47 @@ class PairTerms:
         x = _lstsq(rows[..., :12].reshape(m, 12 * K, 12), rows[..., 12].reshape(m, 12 * K))
         R, ok = normalize_rotation(x[:, :9].reshape(m, 3, 3))
         return R, x[:, 9:], ok
+
+    def daniilidis(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Daniilidis' dual quaternions: each pair's 6 x 8 equations T (eq. 31), the solution in the span of
+        T's two right singular vectors of the smallest singular values (eqs. 34, 35). Those are the
+        eigenvectors of the two smallest eigenvalues of T^T T, which sums over the pairs, so a subset's is a
+        sum of 8 x 8 blocks computed once; the solution depends neither on the basis chosen in that span nor
+        on the vectors' signs."""
+        if "daniilidis" not in self._cache:
+            blocks = []
+            for R, t in ((self.Rg, self.tg), (self.Rc, self.tc)):
+                q = _quat_wxyz(R)
+                qt = np.zeros_like(q)
+                qt[:, 1:] = t
+                blocks.append((q[:, 1:], 0.5 * _quat_multiply(qt, q)[:, 1:]))
+            (a, a_prime), (b, b_prime) = blocks
+            T = np.zeros((len(a), 6, 8))
+            T[:, :3, 0] = T[:, 3:, 4] = a - b
+            T[:, :3, 1:4] = T[:, 3:, 5:8] = _skew(a + b)
+            T[:, 3:, 0] = a_prime - b_prime
+            T[:, 3:, 1:4] = _skew(a_prime + b_prime)
+            self._cache["daniilidis"] = np.swapaxes(T, 1, 2) @ T
+        _, V = np.linalg.eigh(self._cache["daniilidis"][pairs].sum(axis=1))
+        v7, v8 = V[:, :, 1], V[:, :, 0]  # OpenCV's 7th and 8th right singular vectors
+        u1, v1, u2, v2 = v7[:, :4], v7[:, 4:], v8[:, :4], v8[:, 4:]
+
+        def dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+            return np.sum(x * y, axis=1)
+
+        a, b, c = dot(u1, v1), dot(u1, v2) + dot(u2, v1), dot(u2, v2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            root = np.sqrt(b * b - 4 * a * c)
+            s1, s2 = (-b + root) / (2 * a), (-b - root) / (2 * a)
+            sol1 = s1 * s1 * dot(u1, u1) + 2 * s1 * dot(u1, u2) + dot(u2, u2)
+            sol2 = s2 * s2 * dot(u1, u1) + 2 * s2 * dot(u1, u2) + dot(u2, u2)
+            first = sol1 > sol2
+            s, val = np.where(first, s1, s2), np.where(first, sol1, sol2)
+            lambda2 = np.sqrt(1.0 / val)
+        dual = (s * lambda2)[:, None] * v7 + lambda2[:, None] * v8
+        q, q_prime = dual[:, :4], dual[:, 4:]
+        conj = q * np.array([1.0, -1.0, -1.0, -1.0])
+        return _quat_to_matrix(q), 2 * _quat_multiply(q_prime, conj)[:, 1:]
 
     def solve(self, method: str, subsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """((m, 4, 4) X per subset, (m,) bool: a rotation could be read) for (m, s) sample indices."""
