@@ -111,9 +111,7 @@ def extend_along(model: LineModel, defo: np.ndarray, origin_px: tuple[int, int],
     s_meas += s0
     lo = int(model.t[0] - t0)
     hi = int(model.t[-1] - t0)
-    bad = np.flatnonzero(~ok)
-    new_lo = int(bad[bad < lo].max()) + 1 if np.any(bad < lo) else 0
-    new_hi = int(bad[bad > hi].min()) - 1 if np.any(bad > hi) else n_t - 1
+    new_lo, new_hi = kernels.run_around(ok, lo, hi)
     if new_lo >= lo and new_hi <= hi:
         return model
     ext = np.r_[np.arange(new_lo, lo), np.arange(hi + 1, new_hi + 1)]
@@ -177,14 +175,18 @@ class Poly:
     """A least-squares polynomial ``s(t)`` in a centred, scaled variable (well conditioned at any degree)."""
 
     def __init__(self, t: np.ndarray, s: np.ndarray, degree: int) -> None:
-        # The normal equations summed and solved in one compiled call (``kernels.poly_fit``): numpy's and
+        # The normal equations summed and solved in one compiled call (``kernels.poly_solve``): numpy's and
         # OpenCV's own overhead per call was most of the cost of a fit to a hundred points, and the curve
         # choice makes several per frame.
-        self.c, self.h, ok, coef, G, b = kernels.poly_fit(kernels.float_vector(t), kernels.float_vector(s), int(degree))
-        if not ok:
-            coef = np.linalg.lstsq(G, b, rcond=None)[0]
-        self.coef = coef
+        self.c, self.h, self.coef = kernels.poly_solve(kernels.float_vector(t), kernels.float_vector(s), int(degree))
         self.degree = degree
+
+    @classmethod
+    def of(cls, c: float, h: float, coef: np.ndarray, degree: int) -> Poly:
+        """The polynomial ``sum_k coef[k] ((t - c) / h)^k`` that a compiled fit gave."""
+        poly = cls.__new__(cls)
+        poly.c, poly.h, poly.coef, poly.degree = c, h, coef, degree
+        return poly
 
     def __call__(self, t: np.ndarray) -> np.ndarray:
         # Horner's scheme (``kernels.poly_eval``): the curve is evaluated several times per frame on every
@@ -256,18 +258,10 @@ def _grow_poly(t: np.ndarray, s: np.ndarray, start: np.ndarray, degree: int, thr
                ) -> tuple[Poly, np.ndarray, np.ndarray]:
     """The degree-``degree`` polynomial grown from the ``start`` inliers by refitting on the points within
     ``thr`` until they settle (at most three refits): (poly, (N,) inlier mask, (N,) residuals poly(t) - s).
-    A refit on unchanged inliers would give the same polynomial, so it stops without one."""
-    inl = start
-    poly = Poly(t[inl], s[inl], degree)
-    for _ in range(3):
-        r = poly(t) - s
-        new = np.abs(r) < thr
-        if new.sum() <= degree + 1 or np.array_equal(new, inl):
-            return poly, new, r
-        poly = Poly(t[new], s[new], degree)
-        inl = new
-    r = poly(t) - s
-    return poly, np.abs(r) < thr, r
+    A refit on unchanged inliers would give the same polynomial, so it stops without one. One compiled
+    call (``kernels.grow_poly``)."""
+    c, h, coef, inl, r = kernels.grow_poly(t, s, start, int(degree), float(thr), 3)
+    return Poly.of(c, h, coef, degree), inl, r
 
 
 def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -> LineModel | str:

@@ -807,6 +807,301 @@ def hull_candidates(pq, rows):  # pragma: no cover - compiled
     return out
 
 
+@numba.njit(**_JIT)
+def poly_solve(t, s, degree):  # pragma: no cover - compiled
+    """``poly_fit``'s polynomial: (c, h, (degree + 1,) coef); where the normal equations are not positive
+    definite (fewer distinct t than coefficients), their least-squares solution (numpy's default cut-off)."""
+    c, h, ok, coef, G, b = poly_fit(t, s, degree)
+    if not ok:
+        coef = np.linalg.lstsq(G, b, rcond=2.220446049250313e-16 * G.shape[0])[0]
+    return c, h, coef
+
+
+@numba.njit(**_JIT)
+def grow_poly(t, s, start, degree, thr, refits):  # pragma: no cover - compiled
+    """The degree-``degree`` polynomial (``poly_solve``) through the (N,) points where ``start``, refitted on
+    the points within ``thr`` of it until they settle (at most ``refits`` refits; it stops when a refit
+    would take the same points, or no more than degree + 1): (c, h, coef, (N,) inlier mask, (N,) residuals
+    poly(t) - s)."""
+    n = t.shape[0]
+    inl = start.copy()
+    new = np.empty(n, dtype=np.bool_)
+    c, h, coef = poly_solve(t[inl], s[inl], degree)
+    for _ in range(refits):
+        r = poly_eval(t, c, h, coef)
+        count = 0
+        same = True
+        for i in range(n):
+            r[i] -= s[i]
+            new[i] = abs(r[i]) < thr
+            count += new[i]
+            same = same and new[i] == inl[i]
+        if count <= degree + 1 or same:
+            return c, h, coef, new.copy(), r
+        c, h, coef = poly_solve(t[new], s[new], degree)
+        inl[:] = new
+    r = poly_eval(t, c, h, coef)
+    for i in range(n):
+        r[i] -= s[i]
+        new[i] = abs(r[i]) < thr
+    return c, h, coef, new, r
+
+
+@numba.njit(**_JIT)
+def run_around(ok, lo, hi):  # pragma: no cover - compiled
+    """[new_lo, new_hi]: the span [lo, hi] widened over the (n,) bool ``ok`` entries next to it on both
+    sides (up to the first False beyond it, or the ends)."""
+    n = ok.shape[0]
+    new_lo = lo
+    while new_lo > 0 and ok[new_lo - 1]:
+        new_lo -= 1
+    new_hi = hi
+    while new_hi < n - 1 and ok[new_hi + 1]:
+        new_hi += 1
+    return new_lo, new_hi
+
+
+@numba.njit(**_JIT)
+def plane_inliers(P, abc, thr_m):  # pragma: no cover - compiled
+    """(M,) bool: the (3, M) camera-frame points (rows x, y, z, metres) within ``thr_m`` in depth of the
+    plane ``1 / z = abc . (x / z, y / z, 1)``, to first order: |(x a + y b) w + c - w| < thr w^2, w = 1 / z."""
+    m = P.shape[1]
+    out = np.empty(m, dtype=np.bool_)
+    a, b, c = abc[0], abc[1], abc[2]
+    for i in range(m):
+        w = 1.0 / P[2, i]
+        out[i] = abs((P[0, i] * a + P[1, i] * b) * w + c - w) < thr_m * w * w
+    return out
+
+
+@numba.njit(**_JIT)
+def masked_centre(P, rows):  # pragma: no cover - compiled
+    """(3,) the mean of the (3, M) points' columns where (M,) bool ``rows`` (over at least one)."""
+    m = P.shape[1]
+    out = np.zeros(3)
+    n = 0
+    for i in range(m):
+        if rows[i]:
+            n += 1
+            out[0] += P[0, i]
+            out[1] += P[1, i]
+            out[2] += P[2, i]
+    n = max(n, 1)
+    out[0], out[1], out[2] = out[0] / n, out[1] / n, out[2] / n
+    return out
+
+
+@numba.njit(**_JIT)
+def frame_coords(P, R, origin):  # pragma: no cover - compiled
+    """(3, M) rows p, q, h: the (3, M) camera-frame points in the frame R (3, 3; columns e1, e2, n) with
+    origin ``origin`` (3,), i.e. ``R.T @ (P - origin[:, None])``."""
+    m = P.shape[1]
+    out = np.empty((3, m))
+    for i in range(m):
+        x, y, z = P[0, i] - origin[0], P[1, i] - origin[1], P[2, i] - origin[2]
+        for j in range(3):
+            out[j, i] = x * R[0, j] + y * R[1, j] + z * R[2, j]
+    return out
+
+
+@numba.njit(**_JIT)
+def surface_outline(P, R, origin, coef, thr_m, below_m, outline_ok):  # pragma: no cover - compiled
+    """The fitted surface's figures over all the (3, M) camera-frame fit points, in its frame (R, origin)
+    with height coefficients ``coef`` (6,): ((K, 2) float32 hull candidates (``hull_candidates``) of the
+    points neither ``thr_m`` above the surface nor ``below_m`` below it, and, unless they are inliers,
+    where (M,) bool ``outline_ok``; the number of inliers (|residual| < ``thr_m``); the sum of their
+    squared residuals, metres^2)."""
+    m = P.shape[1]
+    pqh = frame_coords(P, R, origin)
+    near = np.empty(m, dtype=np.bool_)
+    n_inl = 0
+    sumsq = 0.0
+    c = coef
+    for i in range(m):
+        p, q = pqh[0, i], pqh[1, i]
+        r = pqh[2, i] - (c[0] + c[1] * p + c[2] * q + c[3] * p * p + c[4] * p * q + c[5] * q * q)
+        inl = abs(r) < thr_m
+        if inl:
+            n_inl += 1
+            sumsq += r * r
+        near[i] = r < thr_m and r > -below_m and (outline_ok[i] or inl)
+    return hull_candidates(pqh, near), n_inl, sumsq
+
+
+@numba.njit(**_JIT)
+def box_indices(uv, x0, y0, w, h):  # pragma: no cover - compiled
+    """(N,) int64 column and row indices into the box (x0, y0, w, h) of the (N, 2) pixels (u, v): each
+    rounded to the nearest pixel (half to even) and clamped into the box."""
+    n = uv.shape[0]
+    ui = np.empty(n, dtype=np.int64)
+    vi = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        ui[i] = min(max(np.int64(np.rint(uv[i, 0])) - x0, 0), w - 1)
+        vi[i] = min(max(np.int64(np.rint(uv[i, 1])) - y0, 0), h - 1)
+    return ui, vi
+
+
+@numba.njit(**_JIT)
+def fill_along(values, ok):  # pragma: no cover - compiled
+    """((N,) ``values`` with the entries where (N,) bool ``ok`` is False filled by linear interpolation
+    along the line between the nearest ok entries (the first / last ok value beyond them), any ok):
+    ``np.interp(i, i[ok], values[ok])``, its arithmetic."""
+    n = values.shape[0]
+    out = values.copy()
+    prev = -1
+    for i in range(n):
+        if not ok[i]:
+            continue
+        if prev < 0:
+            for j in range(i):
+                out[j] = values[i]
+        elif i - prev > 1:
+            slope = (values[i] - values[prev]) / (i - prev)
+            for j in range(prev + 1, i):
+                out[j] = slope * (j - prev) + values[prev]
+        prev = i
+    if prev < 0:
+        return out, False
+    for j in range(prev + 1, n):
+        out[j] = values[prev]
+    return out, True
+
+
+@numba.njit(**_JIT)
+def depth_along(depth, ui, vi, scale):  # pragma: no cover - compiled
+    """((N,) float64 camera depth (metres) at the box pixels (ui, vi) of the (h, w) raw ``depth`` (``scale``
+    metres per unit), the pixels without depth (0) filled along the line (``fill_along``); any had depth)."""
+    n = ui.shape[0]
+    z = np.empty(n)
+    ok = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        raw = depth[vi[i], ui[i]]
+        z[i] = np.float64(raw) * scale
+        ok[i] = raw > 0
+    return fill_along(z, ok)
+
+
+@numba.njit(**_JIT)
+def line_on_face(defo, ui, vi, rays, R, origin, coef, steps, poly, inward, grow, margin_m, above_m, max_gap,
+                 fallback_m):  # pragma: no cover - compiled
+    """The line's points on the object's top face, for the line's (N,) box pixels (ui, vi) seen along
+    (N, 3) ``rays`` (z = 1, camera frame), with the (h, w) float32 deformation map ``defo`` (-1 = no depth)
+    and the surface (R, origin, coef; ``steps`` Newton steps, see ``surface_intersect``) whose outline is
+    the convex polygon ``poly`` (K, 2) with inward normals ``inward``, grown by ``grow`` (metres).
+
+    Per point: ``d_raw`` the map's value; ``d_line`` that with the points without depth filled along the
+    line (``fill_along``; ``fallback_m`` everywhere when none has depth); the point on the surface straight
+    above (along the surface frame's normal) the groove's bottom, which lies ``d_line`` below the surface
+    along the ray (where the tool meets the object is above the bottom, not where the viewing ray enters
+    the surface: seen at an angle those differ by depth x tan(angle), 1.6 mm for a 10 mm groove seen 9 deg
+    off); ``ok``: that point lies ``margin_m`` inside the outline and is seen (not more than ``above_m``
+    above the surface, and in no run of more than ``max_gap`` points without depth); the unit surface
+    normal there. Returns (d_raw, d_line, (N, 3) points, ok, [a, b) the longest run of ok points (the
+    first of equal ones; (0, 0) when none), (N, 3) normals)."""
+    n = ui.shape[0]
+    d_raw = np.empty(n)
+    has = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        d_raw[i] = np.float64(defo[vi[i], ui[i]])
+        has[i] = d_raw[i] > -0.5
+    d_line, seen = fill_along(d_raw, has)
+    if not seen:
+        d_line[:] = fallback_m
+    bottom = surface_intersect(rays, d_line, R, origin, coef, steps)
+    pqh = np.empty((3, n))
+    for i in range(n):
+        x, y, z = bottom[i, 0] - origin[0], bottom[i, 1] - origin[1], bottom[i, 2] - origin[2]
+        for j in range(3):
+            pqh[j, i] = x * R[0, j] + y * R[1, j] + z * R[2, j]
+    pts = surface_points(pqh[0], pqh[1], R, origin, coef)
+    inside = inside_polygon_m(pts, R, origin, poly, inward, grow)
+    ok = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        ok[i] = inside[i] >= margin_m and not (d_raw[i] > -0.5 and d_raw[i] < -above_m)
+    # Runs without depth longer than max_gap end the line.
+    i = 0
+    while i < n:
+        if has[i]:
+            i += 1
+            continue
+        j = i
+        while j < n and not has[j]:
+            j += 1
+        if j - i > max_gap:
+            ok[i:j] = False
+        i = j
+    a, b = 0, 0
+    i = 0
+    while i < n:
+        if not ok[i]:
+            i += 1
+            continue
+        j = i
+        while j < n and ok[j]:
+            j += 1
+        if j - i > b - a:
+            a, b = i, j
+        i = j
+    for i in range(n):
+        x, y, z = pts[i, 0] - origin[0], pts[i, 1] - origin[1], pts[i, 2] - origin[2]
+        for j in range(3):
+            pqh[j, i] = x * R[0, j] + y * R[1, j] + z * R[2, j]
+    normals = surface_normals(pqh[0], pqh[1], R, coef)
+    return d_raw, d_line, pts, ok, a, b, normals
+
+
+@numba.njit(**_JIT)
+def robust_max(v, window, percentile):  # pragma: no cover - compiled
+    """The ``percentile`` (linear interpolation between order statistics, numpy's default) of the running
+    median over ``window`` (odd) neighbouring values of the (N,) float64 ``v`` (N >= window)."""
+    n = v.shape[0] - window + 1
+    running = np.empty(n)
+    buf = np.empty(window)
+    for i in range(n):
+        buf[:] = v[i:i + window]
+        buf.sort()
+        running[i] = buf[window // 2]
+    running.sort()
+    pos = (n - 1) * percentile / 100.0
+    lo = int(np.floor(pos))
+    hi = min(lo + 1, n - 1)
+    return running[lo] + (pos - lo) * (running[hi] - running[lo])
+
+
+@numba.njit(**_JIT)
+def smooth_line(t_new, s_new, t_old, s_old, alpha, max_jump):  # pragma: no cover - compiled
+    """The exponential moving average of a line (positions ``s`` at ascending, unique scan indices ``t``)
+    with the previous one, on the scan lines both share: ((N,) ``alpha s_new + (1 - alpha) s_old`` there,
+    ``s_new`` elsewhere; whether it applied: they share at least half of the new line's scan lines and the
+    mean move over them is at most ``max_jump``)."""
+    n, m = t_new.shape[0], t_old.shape[0]
+    i_new = np.empty(min(n, m), dtype=np.int64)
+    i_old = np.empty(min(n, m), dtype=np.int64)
+    k = 0
+    a, b = 0, 0
+    while a < n and b < m:
+        if t_new[a] < t_old[b]:
+            a += 1
+        elif t_new[a] > t_old[b]:
+            b += 1
+        else:
+            i_new[k], i_old[k] = a, b
+            k += 1
+            a += 1
+            b += 1
+    out = s_new.copy()
+    if k == 0 or k < 0.5 * n:
+        return out, False
+    move = 0.0
+    for j in range(k):
+        move += abs(s_new[i_new[j]] - s_old[i_old[j]])
+    if not move / k <= max_jump:
+        return out, False
+    for j in range(k):
+        out[i_new[j]] = alpha * s_new[i_new[j]] + (1.0 - alpha) * s_old[i_old[j]]
+    return out, True
+
+
 def float_vector(values: np.ndarray) -> np.ndarray:
     """(N,) C-contiguous float64 of ``values``: the one type the kernels' 1-D float arguments are compiled
     for (see warm_up)."""
@@ -866,5 +1161,18 @@ def warm_up() -> float:
     rays = np.ones((2, 3))
     surface_intersect(rays, v, R, o, c, 1)
     inside_polygon_m(rays, R, o, np.zeros((3, 2)), inward_normals(np.eye(3, 2)), 0.0)
+    P, rows = np.ones((3, 12)), np.ones(12, np.bool_)
+    plane_inliers(P, np.ones(3), 0.001)
+    frame_coords(P, R, masked_centre(P, rows))
+    surface_outline(P, R, masked_centre(P, rows), c, 0.001, 0.03, rows)
+    ui, vi = box_indices(np.zeros((2, 2)), 0, 0, 4, 4)
+    for depth in depths:
+        depth_along(depth, ui, vi, 1e-3)
+    line_on_face(d, ui, vi, rays, R, o, c, 1, np.eye(3, 2), inward_normals(np.eye(3, 2)), 0.0, 0.0, 0.0045, 15, 0.0)
+    robust_max(tt, 3, 95.0)
+    smooth_line(tt, tt, tt, tt, 0.5, 8.0)
+    poly_solve(tt, tt, 1)
+    grow_poly(tt, tt, np.ones(4, np.bool_), 1, 1.0, 3)
+    run_around(np.ones(4, np.bool_), 1, 2)
     _warm = True
     return time.perf_counter() - t0

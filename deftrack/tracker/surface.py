@@ -254,9 +254,15 @@ class Surface:
         frame's own (p, q) plane, as the fitted planes are: the start is then exact."""
         rays = np.ascontiguousarray(rays, dtype=np.float64).reshape(-1, 3)
         d = kernels.float_vector(np.broadcast_to(np.asarray(below_m, dtype=np.float64), (rays.shape[0],)))
-        steps = 4 if self.kind == "dome" else (1 if self.coef[1] or self.coef[2] else 0)
         # Newton's method on h(t) = o_h + t * r_h = height(p(t), q(t)) - d, in one compiled pass.
-        return kernels.surface_intersect(rays, d, self.R_camera_surface, self.origin_camera_m, self.coef, steps)
+        return kernels.surface_intersect(rays, d, self.R_camera_surface, self.origin_camera_m, self.coef,
+                                         self.newton_steps)
+
+    @property
+    def newton_steps(self) -> int:
+        """Newton steps ``intersect`` takes: 4 on a dome, 1 on a plane tilted in its frame, 0 on the frame's
+        own (p, q) plane (the fitted planes are: the start is exact)."""
+        return 4 if self.kind == "dome" else (1 if self.coef[1] or self.coef[2] else 0)
 
     def above(self, points_camera_m: np.ndarray) -> np.ndarray:
         """(N, 3) the surface points straight above (along n) camera-frame points, camera frame."""
@@ -323,12 +329,6 @@ class TopFace:
 WARM_KEEP_SHARE = 0.9
 
 
-def _plane_inliers(P_t: np.ndarray, abc: np.ndarray, inlier_m: float) -> np.ndarray:
-    """(M,) bool: the (3, M) camera-frame points within ``inlier_m`` in depth of the plane ``abc``."""
-    w = 1.0 / P_t[2]
-    return np.abs((P_t[0] * abc[0] + P_t[1] * abc[1]) * w + abc[2] - w) < inlier_m * w * w
-
-
 def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, rng: np.random.Generator,
                 dome: bool = True, outline_ok: np.ndarray | None = None, warm: Plane | None = None
                 ) -> Surface | None:
@@ -351,7 +351,7 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
     P_t = np.ascontiguousarray(P_t[:, ::-(-P_t.shape[1] // TRIM_POINTS)])
     seed, start = None, None
     if warm is not None:
-        start = _plane_inliers(P_t, warm.abc, inlier_m)
+        start = kernels.plane_inliers(P_t, kernels.float_vector(warm.abc), inlier_m)
         if np.count_nonzero(start) >= WARM_KEEP_SHARE * warm.inlier_fraction * start.size:
             seed = warm
     if seed is None:
@@ -359,11 +359,12 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
         seed = fit_plane(all_t[0] / z, all_t[1] / z, z, inlier_m, iterations, rng)
         if seed is None:
             return None
-        start = _plane_inliers(P_t, seed.abc, inlier_m)
+        start = kernels.plane_inliers(P_t, kernels.float_vector(seed.abc), inlier_m)
     R = _frame_from_normal(seed.normal_camera)
     n_start = int(np.count_nonzero(start))
-    origin = P_t[:, start].sum(axis=1) / max(n_start, 1)
-    got = _trimmed_fit(R.T @ (P_t - origin[:, None]), start, inlier_m, False) if n_start >= 10 else None
+    origin = kernels.masked_centre(P_t, start)
+    pqh_t = kernels.frame_coords(P_t, R, origin)
+    got = _trimmed_fit(pqh_t, start, inlier_m, False) if n_start >= 10 else None
     if got is None and seed is warm:
         # No plane grows from the previous frame's: the fit starts afresh (and reports its own figures).
         return fit_surface(points_camera_m, inlier_m, iterations, rng, dome, outline_ok)
@@ -373,7 +374,6 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
         pm = P_t.sum(axis=1) / P_t.shape[1]
         return Surface(R, pm - (pm @ n_away - dist) * n_away, np.zeros(6), "plane", seed.inlier_fraction,
                        seed.rms_m, np.zeros((0, 2)))
-    pqh_t = R.T @ (P_t - origin[:, None])
     fits: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     coef, inl, r = got
     # The plane in its own frame: origin on it at the inliers' centre, normal its own (exact, no refit).
@@ -384,7 +384,8 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
     # The plane as 1 / z = abc . (x, y, 1): n . X = n . o with n its normal, so abc = n / (n . o).
     n_plane = R_plane[:, 2]
     abc = n_plane / (n_plane @ o_plane)
-    plane = Plane(abc, float(np.count_nonzero(_plane_inliers(P_t, abc, inlier_m))) / inl.size, 0.0)
+    n_near = int(np.count_nonzero(kernels.plane_inliers(P_t, kernels.float_vector(abc), inlier_m)))
+    plane = Plane(abc, n_near / inl.size, 0.0)
     if dome:
         got = _trimmed_fit(pqh_t, inl, inlier_m, True)
         if got is not None:
@@ -394,7 +395,7 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
             tmp = Surface(R, origin, coef, "dome", 0.0, 0.0, np.zeros((0, 2)))
             o_dome = tmp.point_at(np.array([pc]), np.array([qc]))[0]
             R_dome = _frame_from_normal(tmp.normal_at(np.array([pc]), np.array([qc]))[0])
-            got = _trimmed_fit(R_dome.T @ (P_t - o_dome[:, None]), inl_d, inlier_m, True)
+            got = _trimmed_fit(kernels.frame_coords(P_t, R_dome, o_dome), inl_d, inlier_m, True)
             if got is not None:
                 fits["dome"] = (R_dome, o_dome, *got)
     m = P_t.shape[1]
@@ -406,18 +407,16 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
                         + (3 if kind == "plane" else 6) * np.log(m)) for kind, r in res.items()}
     kind = "dome" if "dome" in fits and crit["dome"] < crit["plane"] else "plane"
     Rk, ok, coef, _, _ = fits[kind]
-    pqh_t = Rk.T @ (all_t - ok[:, None])
-    r_all = pqh_t[2] - _height(coef, pqh_t[0], pqh_t[1])
-    inl = np.abs(r_all) < inlier_m
-    r = r_all[inl]
-    # The outline: the inliers, and what lies down to OUTLINE_BELOW_M below the surface (a groove, also
-    # where it covers a corner of the face; the sides' upper parts, which lie under the face's edge).
-    near = (r_all < inlier_m) & (r_all > -OUTLINE_BELOW_M)
-    if outline_ok is not None:
-        near &= outline_ok | inl
-    # The hull of the points that can be its corners (the interior of their extremes' octagon dropped).
-    hull = cv2.convexHull(kernels.hull_candidates(pqh_t, near))[:, 0, :].astype(np.float64)
-    return Surface(Rk, ok, coef, kind, float(inl.mean()), float(np.sqrt(np.mean(r * r))), hull, crit, plane=plane)
+    # Over all the fit points in one compiled pass: the inliers' count and squared residuals, and the
+    # outline: the inliers, and what lies down to OUTLINE_BELOW_M below the surface (a groove, also where
+    # it covers a corner of the face; the sides' upper parts, which lie under the face's edge), as the
+    # hull's possible corners (the interior of their extremes' octagon dropped).
+    ok_rows = np.ones(all_t.shape[1], dtype=bool) if outline_ok is None else np.asarray(outline_ok, dtype=bool)
+    candidates, n_inl, sumsq = kernels.surface_outline(all_t, Rk, ok, coef, float(inlier_m), OUTLINE_BELOW_M,
+                                                       ok_rows)
+    hull = cv2.convexHull(candidates)[:, 0, :].astype(np.float64)
+    rms = float(np.sqrt(sumsq / n_inl)) if n_inl else float("nan")
+    return Surface(Rk, ok, coef, kind, n_inl / all_t.shape[1], rms, hull, crit, plane=plane)
 
 
 def deformation_map(z_m: np.ndarray, valid: np.ndarray, xn: np.ndarray, yn: np.ndarray,

@@ -14,8 +14,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import numpy as np
-
+from deftrack.tracker import kernels
 from deftrack.tracker.fitting import LineModel
 
 
@@ -60,12 +59,12 @@ class LineSmoother:
         prev = self._last
         out = model
         if prev is not None and prev.scan == model.scan and prev.shape == model.shape:
-            common, i_new, i_old = np.intersect1d(model.t, prev.t, assume_unique=True, return_indices=True)
-            if common.size >= 0.5 * model.t.size:
-                move = float(np.mean(np.abs(model.s[i_new] - prev.s[i_old])))
-                if move <= self.max_jump_px:
-                    s = model.s.copy()
-                    s[i_new] = self.alpha * model.s[i_new] + (1.0 - self.alpha) * prev.s[i_old]
-                    out = replace(model, s=s)
+            # The scan lines both share (a line's t ascends), the mean move over them and the average, in
+            # one compiled call.
+            s, smoothed = kernels.smooth_line(kernels.float_vector(model.t), kernels.float_vector(model.s),
+                                              kernels.float_vector(prev.t), kernels.float_vector(prev.s),
+                                              float(self.alpha), float(self.max_jump_px))
+            if smoothed:
+                out = replace(model, s=s)
         self._last = out
         return out

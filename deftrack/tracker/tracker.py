@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from deftrack.core.camera_model import deproject_pixels, pixel_rays
+from deftrack.core.camera_model import pixel_rays
 from deftrack.core.errors import DeftrackError
 from deftrack.core.frames import Intrinsics, RGBDFrame
 from deftrack.tracker import kernels
@@ -31,7 +31,6 @@ from deftrack.tracker.detection import Detection, detect_object
 from deftrack.tracker.fitting import (
     LineModel,
     best_scan_maxima,
-    clamp,
     extend_along,
     fit_line,
     image_angle_deg,
@@ -78,16 +77,6 @@ def _normalised_grid(intr: Intrinsics, x0: int, y0: int, w: int, h: int) -> tupl
     return rays[:, 0].reshape(h, w).astype(np.float32), rays[:, 1].reshape(h, w).astype(np.float32)
 
 
-def _sample_along(values: np.ndarray, ok: np.ndarray) -> np.ndarray | None:
-    """Fill the entries of (N,) ``values`` where ``ok`` is False by linear interpolation along the line."""
-    if ok.all():
-        return values
-    if not ok.any():
-        return None
-    i = np.arange(values.size)
-    return np.interp(i, i[ok], values[ok])
-
-
 def _fit_surface(det: Detection, frame: RGBDFrame, cfg: TrackerConfig, rng: np.random.Generator,
                  warm: Plane | None = None) -> tuple[Surface | None, np.ndarray, np.ndarray]:
     x0, y0, w, h = det.bbox_px
@@ -126,59 +115,19 @@ def _paper(det: Detection, cfg: TrackerConfig) -> tuple[LineModel | None, np.nda
     return model, maxima, pl.support / pl.rows.size
 
 
-def _pixels_in_box(uv: np.ndarray, det: Detection) -> tuple[np.ndarray, np.ndarray]:
-    x0, y0, w, h = det.bbox_px
-    ui = clamp(np.rint(uv[:, 0]).astype(np.int64) - x0, 0, w - 1)
-    vi = clamp(np.rint(uv[:, 1]).astype(np.int64) - y0, 0, h - 1)
-    return ui, vi
-
-
-def surface_above_bottom(surface: Surface, rays: np.ndarray, deformation_m: np.ndarray) -> np.ndarray:
-    """(N, 3) points on the fitted surface straight above (along its reference normal) the groove bottom
-    seen along ``rays`` (N, 3), z = 1, camera frame, at ``deformation_m`` (N,) below the surface.
-
-    Where the tool meets the object is above the bottom, not where the viewing ray enters the surface:
-    seen at an angle, those differ by depth * tan(angle), 1.6 mm for a 10 mm groove seen 9 deg off.
-    """
-    return surface.above(surface.intersect(rays, np.asarray(deformation_m, dtype=float)))
-
-
 #: ``max_deformation_m`` is this percentile of the running median of the deformation along the line.
 MAX_PERCENTILE = 95.0
-
-
-def _running_median(v: np.ndarray, window: int) -> np.ndarray:
-    """(N - window + 1,) the median of each run of ``window`` (odd) neighbouring values of (N,) ``v``.
-    For 5, a selection network of elementwise minima and maxima over shifted views (sorting the
-    windows costs several times more); otherwise the middle of each sorted window."""
-    if window != 5:
-        return np.sort(np.lib.stride_tricks.sliding_window_view(v, window), axis=1)[:, window // 2]
-    n = v.size - 4
-    a, b, c, d, e = (v[i:i + n] for i in range(5))
-    # Median of five: drop the smaller of the two pairs' minima and the larger of their maxima; the
-    # median of the remaining three with the fifth value.
-    lo1, hi1 = np.minimum(a, b), np.maximum(a, b)
-    lo2, hi2 = np.minimum(c, d), np.maximum(c, d)
-    x = np.maximum(lo1, lo2)
-    y = np.minimum(hi1, hi2)
-    # median(x, y, e)
-    return np.maximum(np.minimum(x, y), np.minimum(np.maximum(x, y), e))
 
 
 def robust_max(values_m: np.ndarray, window: int = 5) -> float:
     """The deepest deformation along the line, robustly: the ``MAX_PERCENTILE`` percentile of its running
     median over ``window`` (odd) neighbouring points. A few scan lines that see past the object (through the
     groove's open end, say) or flying pixels cannot set it; a run of them shorter than the window, or
-    covering less than 5 % of the line, neither."""
-    v = np.asarray(values_m, dtype=float)
+    covering less than 5 % of the line, neither. One compiled call (``kernels.robust_max``)."""
+    v = kernels.float_vector(values_m)
     if v.size < window:
         return median_of(v) if v.size else 0.0
-    running = _running_median(v, window)
-    # The percentile by linear interpolation between order statistics (numpy's default method).
-    pos = (running.size - 1) * MAX_PERCENTILE / 100.0
-    lo = int(np.floor(pos))
-    part = np.partition(running, [lo, min(lo + 1, running.size - 1)])
-    return float(part[lo] + (pos - lo) * (part[min(lo + 1, running.size - 1)] - part[lo]))
+    return float(kernels.robust_max(v, int(window), MAX_PERCENTILE))
 
 
 #: Along the line, a run of pixels without depth this long (pixels) or shorter is bridged (a hole in the
@@ -187,29 +136,20 @@ def robust_max(values_m: np.ndarray, window: int = 5) -> float:
 MAX_DEPTH_GAP_PX = 15
 
 
-def _longest_run(ok: np.ndarray) -> tuple[int, int]:
-    """[start, stop) of the longest run of True in (N,) ``ok``; (0, 0) when there is none."""
-    if not ok.any():
-        return 0, 0
-    edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
-    starts, stops = edges[::2], edges[1::2]
-    k = int(np.argmax(stops - starts))
-    return int(starts[k]), int(stops[k])
-
-
-def on_face_points(inside_m: np.ndarray, deformation_m: np.ndarray, edge_margin_m: float,
-                   above_m: float) -> np.ndarray:
-    """(N,) bool per line point: inside the top face's outline by ``edge_margin_m`` (``inside_m``, metres)
-    and seen (``deformation_m`` (N,), -1 = no depth: not more than ``above_m`` above the surface, and no
-    longer run without depth than ``MAX_DEPTH_GAP_PX``)."""
-    ok = (inside_m >= edge_margin_m) & ~((deformation_m > -0.5) & (deformation_m < -above_m))
-    gap = deformation_m <= -0.5
-    if gap.any():
-        edges = np.flatnonzero(np.diff(np.r_[0, gap.astype(np.int8), 0]))
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
-            if b - a > MAX_DEPTH_GAP_PX:
-                ok[a:b] = False
-    return ok
+def _line_on_face(surface: Surface, defo: np.ndarray, ui: np.ndarray, vi: np.ndarray, rays: np.ndarray,
+                  cfg: TrackerConfig, fallback_m: float) -> tuple[np.ndarray, ...]:
+    """The line on the object's top face (``kernels.line_on_face``), for the line's (N,) box pixels (ui, vi)
+    seen along (N, 3) rays (z = 1): (d_raw (N,) the deformation map there, -1 = no depth; d_line (N,) with
+    those filled along the line (``fallback_m`` when none has depth); (N, 3) points on the surface straight
+    above the groove's bottom, camera frame, metres; (N,) bool ok: inside the outline by
+    ``tracker.edge_margin_m`` and seen (not more than 3 x surface_inlier_m above the surface, no longer run
+    without depth than ``MAX_DEPTH_GAP_PX``); a, b: [a, b) the longest run of ok points; (N, 3) the unit
+    surface normals at the points)."""
+    return kernels.line_on_face(defo, ui, vi, rays, surface.R_camera_surface, surface.origin_camera_m,
+                                surface.coef, surface.newton_steps, surface.outline_pq_m,
+                                surface._inward_normals(), float(surface.outline_grow_m),
+                                float(cfg.edge_margin_m), 3.0 * cfg.surface_inlier_m, MAX_DEPTH_GAP_PX,
+                                float(fallback_m))
 
 
 def _done(res: TrackResult, clock: _Clock, reason: str = "") -> TrackResult:
@@ -304,36 +244,30 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
     if smoother is not None:
         model = smoother.update(model)
     uv = model.uv()
-    ui, vi = _pixels_in_box(uv, det)
+    x0, y0, w, h = det.bbox_px
+    ui, vi = kernels.box_indices(uv, x0, y0, w, h)
+    rays = pixel_rays(intr, uv)
     if plane is not None and defo is not None:
-        d_raw = defo[vi, ui].astype(np.float64)
-        filled = _sample_along(d_raw, d_raw > -0.5)
-        d_line = filled if filled is not None else np.full(uv.shape[0], median_def)
-        surface_pts = surface_above_bottom(plane, pixel_rays(intr, uv), d_line)
-        face = TopFace(plane, tcfg.edge_margin_m)
-        ok = on_face_points(face.inside_m(surface_pts), d_raw, tcfg.edge_margin_m, 3.0 * tcfg.surface_inlier_m)
-        a, b = _longest_run(ok)
+        _, d_line, surface_pts, ok, a, b, normals = _line_on_face(plane, defo, ui, vi, rays, tcfg, median_def)
         if b - a < tcfg.min_line_points:
             return _done(res, clock, f"the deformation's line has only {b - a} points on the object's top face "
                                      f"(seen, and edge_margin_m {tcfg.edge_margin_m * 1e3:.1f} mm inside its edge)")
-        uv, ui, vi = uv[a:b], ui[a:b], vi[a:b]
+        uv, ui, vi, rays = uv[a:b], ui[a:b], vi[a:b], rays[a:b]
         res.deformation_m = d_line[a:b]
         # The figure of the line the tool follows: what lies on the top face, where it is seen.
         res.max_deformation_m = robust_max(res.deformation_m)
         res.surface_camera_m = surface_pts[a:b]
         res.on_top_face = ok[a:b]
-        res.top_face = face
-        pqh = plane.to_pqh(res.surface_camera_m)
-        res.normal_camera = plane.normal_at(pqh[:, 0], pqh[:, 1])
-    raw = det.depth[vi, ui]
-    z_line = _sample_along(raw.astype(np.float64) * frame.depth_scale_m, raw > 0)
-    if z_line is None and plane is not None:
-        z_line = plane.intersect(pixel_rays(intr, uv))[:, 2]
-    if z_line is None:
-        return _done(res, clock, "no valid depth along the line")
+        res.top_face = TopFace(plane, tcfg.edge_margin_m)
+        res.normal_camera = normals[a:b]
+    z_line, seen = kernels.depth_along(det.depth, ui, vi, float(frame.depth_scale_m))
+    if not seen:
+        if plane is None:
+            return _done(res, clock, "no valid depth along the line")
+        z_line = plane.intersect(rays)[:, 2]
     res.line_px = uv
     res.depth_m = z_line
-    res.line_camera_m = deproject_pixels(intr, uv, z_line)
+    res.line_camera_m = rays * z_line[:, None]
     res.shape = model.shape
     res.angle_deg = image_angle_deg(uv) if uv.shape[0] >= 2 else 0.0
     res.confidence = min(1.0, max(0.0, float(confidence)))

@@ -402,3 +402,214 @@ def test_ransac_scores_equal_the_numpy_reference() -> None:
         c = int(np.argmax(want))
         assert used and abs(score - want[c]) <= 1e-12
         assert float(np.abs(res - want_res[c]).max()) <= 1e-12
+
+
+@pytest.mark.parametrize(("sag_m", "camera_height_m", "angle_deg"), [(0.0, 0.6, 20.0), (0.008, 0.35, -35.0)])
+def test_surface_fit_passes_equal_the_numpy_reference(sag_m, camera_height_m, angle_deg) -> None:
+    """The surface fit's passes over its points (the numpy code they replaced, written out here): which
+    points lie near a plane in depth, the centre of a subset, the points in a surface frame, and over all
+    the fit points the inliers' count and squared residuals and the outline's hull."""
+    frame, det, surface, xn, yn = _scene(sag_m, camera_height_m, angle_deg)
+    P_t, smooth = kernels.fit_grid(det.depth, det.aoi_mask, xn, yn, 3, frame.depth_scale_m, 5.0)
+    abc = surface.plane.abc
+    for thr in (0.0015, 0.004):
+        w = 1.0 / P_t[2]
+        want = np.abs((P_t[0] * abc[0] + P_t[1] * abc[1]) * w + abc[2] - w) < thr * w * w
+        got = kernels.plane_inliers(P_t, kernels.float_vector(abc), thr)
+        assert np.array_equal(got, want) and 0 < want.sum() < want.size
+        centre = P_t[:, want].sum(axis=1) / want.sum()
+        assert float(np.abs(kernels.masked_centre(P_t, want) - centre).max()) <= 1e-15
+    R, o, c = surface.R_camera_surface, surface.origin_camera_m, surface.coef
+    pqh = R.T @ (P_t - o[:, None])
+    assert float(np.abs(kernels.frame_coords(P_t, R, o) - pqh).max()) <= 1e-15
+    for thr, outline_ok in ((0.0015, smooth), (0.003, np.ones(smooth.size, dtype=bool))):
+        r_all = pqh[2] - (c[0] + c[1] * pqh[0] + c[2] * pqh[1] + c[3] * pqh[0] ** 2 + c[4] * pqh[0] * pqh[1]
+                          + c[5] * pqh[1] ** 2)
+        inl = np.abs(r_all) < thr
+        near = (r_all < thr) & (r_all > -0.03) & (outline_ok | inl)
+        cand, n_inl, sumsq = kernels.surface_outline(P_t, R, o, c, thr, 0.03, outline_ok)
+        assert n_inl == int(inl.sum())
+        assert abs(np.sqrt(sumsq / n_inl) - np.sqrt(np.mean(r_all[inl] ** 2))) <= 1e-15
+        want_hull = cv2.convexHull(np.ascontiguousarray(pqh[:2, near].T, dtype=np.float32))
+        assert np.array_equal(cv2.convexHull(cand), want_hull)
+
+
+def _interp_reference(values, ok):
+    """The numpy fill the kernel replaced (None when nothing is ok)."""
+    if ok.all():
+        return values
+    if not ok.any():
+        return None
+    i = np.arange(values.size)
+    return np.interp(i, i[ok], values[ok])
+
+
+def test_fill_along_and_depth_along_equal_np_interp() -> None:
+    """Filling the points without depth along a line, as np.interp did: gaps inside, at both ends, a
+    single valid point, none, all; and the depth sampled at a line's box pixels from a raw frame."""
+    rng = np.random.default_rng(4)
+    for ok in (rng.random(300) < 0.7, rng.random(300) < 0.05, np.r_[np.zeros(20, bool), np.ones(260, bool),
+                                                                      np.zeros(20, bool)],
+               np.eye(1, 300, 140, dtype=bool)[0], np.zeros(300, bool), np.ones(300, bool)):
+        values = np.where(ok, rng.uniform(0.001, 0.02, ok.size), -1.0)
+        got, any_ok = kernels.fill_along(values, ok)
+        want = _interp_reference(values, ok)
+        assert any_ok == (want is not None)
+        if want is not None:
+            assert float(np.abs(got - want).max()) == 0.0
+    frame = render(SceneSpec(groove_angle_deg=20.0, hole_fraction=0.05, seed=6)).frame
+    det = detect_object(frame.color_rgb, frame.depth, DetectionConfig())
+    assert not isinstance(det, str), det
+    x0, y0, w, h = det.bbox_px
+    v = np.arange(y0 - 3.0, y0 + h + 3.0)
+    uv = np.column_stack([x0 + 0.5 * w + 0.3 * (v - y0) - 20.0 + 0.5, v])
+    ui, vi = kernels.box_indices(uv, x0, y0, w, h)
+    assert np.array_equal(ui, clamp(np.rint(uv[:, 0]).astype(np.int64) - x0, 0, w - 1))
+    assert np.array_equal(vi, clamp(np.rint(uv[:, 1]).astype(np.int64) - y0, 0, h - 1))
+    raw = det.depth[vi, ui]
+    assert 0 < np.count_nonzero(raw == 0) < raw.size
+    z, any_ok = kernels.depth_along(det.depth, ui, vi, float(frame.depth_scale_m))
+    assert any_ok and float(np.abs(z - _interp_reference(raw * frame.depth_scale_m, raw > 0)).max()) == 0.0
+
+
+def _line_on_face_reference(surface, defo, ui, vi, rays, margin_m, above_m, max_gap, fallback_m):
+    """The numpy passes the kernel replaced: sample, fill, the surface above the bottom, the outline test,
+    the depth gaps, the longest run, the normals."""
+    d_raw = defo[vi, ui].astype(np.float64)
+    filled = _interp_reference(d_raw, d_raw > -0.5)
+    d_line = filled if filled is not None else np.full(ui.size, fallback_m)
+    pts = surface.above(surface.intersect(rays, d_line))
+    ok = (surface.inside_outline_m(pts) >= margin_m) & ~((d_raw > -0.5) & (d_raw < -above_m))
+    gap = d_raw <= -0.5
+    if gap.any():
+        edges = np.flatnonzero(np.diff(np.r_[0, gap.astype(np.int8), 0]))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            if b - a > max_gap:
+                ok[a:b] = False
+    a, b = 0, 0
+    if ok.any():
+        edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
+        starts, stops = edges[::2], edges[1::2]
+        k = int(np.argmax(stops - starts))
+        a, b = int(starts[k]), int(stops[k])
+    pqh = surface.to_pqh(pts)
+    return d_raw, d_line, pts, ok, a, b, surface.normal_at(pqh[:, 0], pqh[:, 1])
+
+
+@pytest.mark.parametrize(("sag_m", "camera_height_m", "angle_deg"), [(0.0, 0.6, 20.0), (0.008, 0.35, -35.0),
+                                                                     (0.0, 0.29, 70.0)])
+def test_line_on_face_equals_the_numpy_reference(sag_m, camera_height_m, angle_deg) -> None:
+    """A line across the whole box (out over the object's sides, through holes and a gap longer than the
+    limit) on a plane and a dome: every per-point figure to float64 rounding, the run exactly."""
+    from deftrack.core.camera_model import pixel_rays
+
+    frame, det, surface, xn, yn = _scene(sag_m, camera_height_m, angle_deg)
+    defo = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    x0, y0, w, h = det.bbox_px
+    t = np.arange(-5.0, h + 5.0)
+    uv = np.column_stack([x0 + 0.5 * w + 0.2 * (t - 0.5 * h), y0 + t])
+    ui, vi = kernels.box_indices(uv, x0, y0, w, h)
+    defo = defo.copy()
+    defo[vi[30:50], ui[30:50]] = -1.0  # a gap longer than the limit
+    defo[vi[70:74], ui[70:74]] = -1.0  # and a bridged one
+    rays = pixel_rays(frame.intrinsics, uv)
+    for margin_m in (0.0, 0.01):
+        got = kernels.line_on_face(defo, ui, vi, rays, surface.R_camera_surface, surface.origin_camera_m,
+                                   surface.coef, surface.newton_steps, surface.outline_pq_m,
+                                   kernels.inward_normals(surface.outline_pq_m), float(surface.outline_grow_m),
+                                   margin_m, 0.0045, 15, 0.005)
+        want = _line_on_face_reference(surface, defo, ui, vi, rays, margin_m, 0.0045, 15, 0.005)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        assert float(np.abs(got[2] - want[2]).max()) <= 1e-15
+        assert np.array_equal(got[3], want[3]) and 0 < want[3].sum() < want[3].size
+        assert (got[4], got[5]) == (want[4], want[5]) and want[5] - want[4] > 20
+        assert float(np.abs(got[6] - want[6]).max()) <= 1e-15
+    none = np.full_like(defo, -1.0)
+    got = kernels.line_on_face(none, ui, vi, rays, surface.R_camera_surface, surface.origin_camera_m, surface.coef,
+                               surface.newton_steps, surface.outline_pq_m,
+                               kernels.inward_normals(surface.outline_pq_m), float(surface.outline_grow_m), 0.0,
+                               0.0045, 15, 0.005)
+    assert np.all(got[1] == 0.005) and (got[4], got[5]) == (0, 0)
+
+
+def _robust_max_reference(v, window):
+    """The numpy figure the kernel replaced: the 95th percentile of the running median."""
+    running = np.median(np.lib.stride_tricks.sliding_window_view(v, window), axis=1)
+    return float(np.percentile(running, 95.0))
+
+
+def test_robust_max_and_smooth_line_equal_the_numpy_reference() -> None:
+    """The robust deepest figure on noisy profiles with spikes (windows 3, 5, 7), and the line's smoothing
+    over the scan lines two lines share, as np.intersect1d and the numpy average gave them."""
+    rng = np.random.default_rng(8)
+    for n in (5, 6, 40, 333):
+        v = 0.008 + rng.normal(0.0, 0.0005, n)
+        v[rng.integers(0, n, max(1, n // 20))] += 0.02
+        for window in (3, 5, 7):
+            if n >= window:
+                assert kernels.robust_max(v, window, 95.0) == _robust_max_reference(v, window)
+    for lo_old, hi_old, shift in ((100, 300, 0.5), (150, 260, 3.0), (250, 400, 0.2), (100, 300, 9.0)):
+        t_new, t_old = np.arange(120.0, 320.0), np.arange(float(lo_old), float(hi_old))
+        s_new = 0.3 * t_new + rng.normal(0.0, 0.4, t_new.size)
+        s_old = 0.3 * t_old + shift + rng.normal(0.0, 0.4, t_old.size)
+        common, i_new, i_old = np.intersect1d(t_new, t_old, assume_unique=True, return_indices=True)
+        applies = (common.size >= 0.5 * t_new.size
+                   and float(np.mean(np.abs(s_new[i_new] - s_old[i_old]))) <= 8.0)
+        want = s_new.copy()
+        if applies:
+            want[i_new] = 0.5 * s_new[i_new] + 0.5 * s_old[i_old]
+        got, smoothed = kernels.smooth_line(t_new, s_new, t_old, s_old, 0.5, 8.0)
+        assert smoothed == applies and np.array_equal(got, want)
+    assert not kernels.smooth_line(t_new, s_new, t_new + 1000.0, s_new, 0.5, 8.0)[1]
+
+
+def _grow_poly_reference(t, s, start, degree, thr):
+    """The numpy loop the kernel replaced: fit on the inliers, take the points within thr, refit (at most
+    three refits), stopping when they settle."""
+    from deftrack.tracker.fitting import Poly
+
+    inl = start
+    poly = Poly(t[inl], s[inl], degree)
+    for _ in range(3):
+        r = poly(t) - s
+        new = np.abs(r) < thr
+        if new.sum() <= degree + 1 or np.array_equal(new, inl):
+            return poly, new, r
+        poly = Poly(t[new], s[new], degree)
+        inl = new
+    r = poly(t) - s
+    return poly, np.abs(r) < thr, r
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3])
+def test_grow_poly_and_run_around_equal_the_numpy_reference(degree) -> None:
+    """The curve grown from a rough start through maxima with outliers, as the numpy loop grew it; a
+    degenerate fit (all points on two scan lines) solved by least squares as np.linalg.lstsq solved it; and
+    the run of good scan lines around a span, as the numpy index search found it."""
+    from deftrack.tracker.fitting import Poly
+
+    rng = np.random.default_rng(10 + degree)
+    t = np.sort(rng.uniform(100.0, 500.0, 150))
+    s = 300.0 + 0.2 * t + 1e-4 * (t - 300.0) ** 2 + rng.normal(0.0, 0.5, t.size)
+    s[::9] += rng.uniform(-20.0, 20.0, s[::9].size)
+    start = np.abs(s - 300.0 - 0.2 * t - 1e-4 * (t - 300.0) ** 2) < 1.5
+    start[:40] = False
+    poly, inl, r = _grow_poly_reference(t, s, start, degree, 2.0)
+    c, h, coef, got_inl, got_r = kernels.grow_poly(t, s, start, degree, 2.0, 3)
+    assert np.array_equal(got_inl, inl) and float(np.abs(got_r - r).max()) <= 1e-9
+    assert abs(c - poly.c) <= 1e-12 and abs(h - poly.h) <= 1e-12
+    tt = np.repeat([200.0, 300.0], 10000)
+    ss = rng.normal(0.0, 1.0, tt.size)
+    _, _, ok, _, G, b = kernels.poly_fit(tt, ss, degree + 1)
+    assert not ok  # two scan lines cannot carry a curve: the fallback
+    want = np.linalg.lstsq(G, b, rcond=None)[0]
+    assert float(np.abs(kernels.poly_solve(tt, ss, degree + 1)[2] - want).max()) <= 1e-9 * float(np.abs(want).max())
+    assert float(np.abs(Poly(tt, ss, degree + 1).coef - want).max()) <= 1e-9 * float(np.abs(want).max())
+    for _ in range(50):
+        ok = rng.random(200) < 0.9
+        lo = int(rng.integers(0, 150))
+        hi = lo + int(rng.integers(0, 50))
+        bad = np.flatnonzero(~ok)
+        new_lo = int(bad[bad < lo].max()) + 1 if np.any(bad < lo) else 0
+        new_hi = int(bad[bad > hi].min()) - 1 if np.any(bad > hi) else ok.size - 1
+        assert kernels.run_around(ok, lo, hi) == (new_lo, new_hi)
