@@ -776,28 +776,45 @@ def hull_candidates(pq, rows):  # pragma: no cover - compiled
     best = np.full(8, -np.inf)
     for i in range(n):
         x, y = np.float64(pts[i, 0]), np.float64(pts[i, 1])
-        keys = (x, x + y, y, y - x, -x, -x - y, -y, x - y)
-        for e in range(8):
-            if keys[e] > best[e]:
-                best[e] = keys[e]
-                ext[e] = i
+        # Written out (a tuple indexed in a loop costs several times more).
+        if x > best[0]:
+            best[0], ext[0] = x, i
+        if x + y > best[1]:
+            best[1], ext[1] = x + y, i
+        if y > best[2]:
+            best[2], ext[2] = y, i
+        if y - x > best[3]:
+            best[3], ext[3] = y - x, i
+        if -x > best[4]:
+            best[4], ext[4] = -x, i
+        if -x - y > best[5]:
+            best[5], ext[5] = -x - y, i
+        if -y > best[6]:
+            best[6], ext[6] = -y, i
+        if x - y > best[7]:
+            best[7], ext[7] = x - y, i
+    # The octagon's edges between distinct extremes: each one's start and direction, once.
+    ax, ay = np.empty(8), np.empty(8)
+    dx, dy = np.empty(8), np.empty(8)
+    edges = 0
+    for e in range(8):
+        a, b = ext[e], ext[(e + 1) % 8]
+        if a == b:
+            continue
+        ax[edges], ay[edges] = np.float64(pts[a, 0]), np.float64(pts[a, 1])
+        dx[edges], dy[edges] = np.float64(pts[b, 0]) - ax[edges], np.float64(pts[b, 1]) - ay[edges]
+        edges += 1
     keep = np.ones(n, dtype=np.bool_)
-    for i in range(n):
-        x, y = np.float64(pts[i, 0]), np.float64(pts[i, 1])
-        inside = True
-        edges = 0
-        for e in range(8):
-            a, b = ext[e], ext[(e + 1) % 8]
-            if a == b:
-                continue
-            ax, ay = np.float64(pts[a, 0]), np.float64(pts[a, 1])
-            bx, by = np.float64(pts[b, 0]), np.float64(pts[b, 1])
-            edges += 1
-            # Strictly left of every edge by more than rounding (a point on an edge is kept).
-            if (bx - ax) * (y - ay) - (by - ay) * (x - ax) <= 1e-15:
-                inside = False
-                break
-        keep[i] = not (inside and edges >= 3)
+    if edges >= 3:
+        for i in range(n):
+            x, y = np.float64(pts[i, 0]), np.float64(pts[i, 1])
+            inside = True
+            for e in range(edges):
+                # Strictly left of every edge by more than rounding (a point on an edge is kept).
+                if dx[e] * (y - ay[e]) - dy[e] * (x - ax[e]) <= 1e-15:
+                    inside = False
+                    break
+            keep[i] = not inside
     out = np.empty((int(keep.sum()), 2), dtype=np.float32)
     k = 0
     for i in range(n):
