@@ -195,12 +195,6 @@ class Poly:
         return kernels.poly_eval(kernels.float_vector(t), self.c, self.h, self.coef).reshape(t.shape)
 
 
-def clamp(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """``np.clip(values, lo, hi)`` as an elementwise maximum and minimum: on the few hundred indices per
-    call here, np.clip's own overhead is about three times that of the two."""
-    return np.minimum(np.maximum(values, lo), hi)
-
-
 def median_of(values: np.ndarray) -> float:
     """``np.median`` of the (N,) ``values`` (the mean of the two middle ones for an even N; NaN for none),
     by partitioning: np.median's own overhead is most of its cost on the few thousand values here."""

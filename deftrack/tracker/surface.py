@@ -264,11 +264,6 @@ class Surface:
         own (p, q) plane (the fitted planes are: the start is exact)."""
         return 4 if self.kind == "dome" else (1 if self.coef[1] or self.coef[2] else 0)
 
-    def above(self, points_camera_m: np.ndarray) -> np.ndarray:
-        """(N, 3) the surface points straight above (along n) camera-frame points, camera frame."""
-        pqh = self.to_pqh(points_camera_m)
-        return self.point_at(pqh[:, 0], pqh[:, 1])
-
     def _inward_normals(self) -> np.ndarray:
         """(K, 2) unit inward normal of each edge ``outline[i] -> outline[i + 1]``."""
         return kernels.inward_normals(self.outline_pq_m)

@@ -12,7 +12,7 @@ from deftrack.synthetic.scene import SceneSpec, render
 from deftrack.tracker import kernels
 from deftrack.tracker.config import DetectionConfig, TrackerConfig
 from deftrack.tracker.detection import detect_object
-from deftrack.tracker.fitting import PEAK_RUN_LEVEL, PEAK_RUN_MAX_FACTOR, clamp, scan_maxima
+from deftrack.tracker.fitting import PEAK_RUN_LEVEL, PEAK_RUN_MAX_FACTOR, scan_maxima
 from deftrack.tracker.surface import deformation_map
 from deftrack.tracker.tracker import _fit_surface
 
@@ -86,7 +86,7 @@ def _window_centroid_reference(d, rows, idx, peak, k, big):
     offs = np.arange(-big, big + 1)
     pos = idx[:, None] + offs[None, :]
     inside = (pos >= 0) & (pos < n)
-    vals = d[rows[:, None], clamp(pos, 0, n - 1)]
+    vals = d[rows[:, None], np.clip(pos, 0, n - 1)]
     above = inside & (vals >= (PEAK_RUN_LEVEL * peak)[:, None])
     if big > k:
         run = np.empty_like(above)
@@ -221,7 +221,7 @@ def test_fit_grid_equals_the_numpy_gather() -> None:
 def _ridge_along_reference(d, si, k, floor_m, deepest_m):
     """The numpy passes the kernel replaced (``extend_along``'s windows around the predicted curve)."""
     n_t, n_s = d.shape
-    win = clamp(si[:, None] + np.arange(-k, k + 1)[None, :], 0, n_s - 1)
+    win = np.clip(si[:, None] + np.arange(-k, k + 1)[None, :], 0, n_s - 1)
     vals = d[np.arange(n_t)[:, None], win]
     j = vals.argmax(axis=1)
     peak = vals[np.arange(n_t), j]
@@ -464,8 +464,8 @@ def test_fill_along_and_depth_along_equal_np_interp() -> None:
     v = np.arange(y0 - 3.0, y0 + h + 3.0)
     uv = np.column_stack([x0 + 0.5 * w + 0.3 * (v - y0) - 20.0 + 0.5, v])
     ui, vi = kernels.box_indices(uv, x0, y0, w, h)
-    assert np.array_equal(ui, clamp(np.rint(uv[:, 0]).astype(np.int64) - x0, 0, w - 1))
-    assert np.array_equal(vi, clamp(np.rint(uv[:, 1]).astype(np.int64) - y0, 0, h - 1))
+    assert np.array_equal(ui, np.clip(np.rint(uv[:, 0]).astype(np.int64) - x0, 0, w - 1))
+    assert np.array_equal(vi, np.clip(np.rint(uv[:, 1]).astype(np.int64) - y0, 0, h - 1))
     raw = det.depth[vi, ui]
     assert 0 < np.count_nonzero(raw == 0) < raw.size
     z, any_ok = kernels.depth_along(det.depth, ui, vi, float(frame.depth_scale_m))
@@ -478,7 +478,9 @@ def _line_on_face_reference(surface, defo, ui, vi, rays, margin_m, above_m, max_
     d_raw = defo[vi, ui].astype(np.float64)
     filled = _interp_reference(d_raw, d_raw > -0.5)
     d_line = filled if filled is not None else np.full(ui.size, fallback_m)
-    pts = surface.above(surface.intersect(rays, d_line))
+    # The surface points straight above (along its normal) the groove bottom.
+    pqh = surface.to_pqh(surface.intersect(rays, d_line))
+    pts = surface.point_at(pqh[:, 0], pqh[:, 1])
     ok = (surface.inside_outline_m(pts) >= margin_m) & ~((d_raw > -0.5) & (d_raw < -above_m))
     gap = d_raw <= -0.5
     if gap.any():
