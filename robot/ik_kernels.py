@@ -116,6 +116,47 @@ def _fk_rows(Q: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, sa: np
 
 
 @numba.njit(cache=True, nogil=True)
+def signature_codes(Q: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (M, 3) int64 := the configuration of each row of ``Q`` (M, 6) rad, each +1 or -1: the shoulder
+    (the sign of q1 - atan2 of the wrist centre - pi / 2, taken into (-pi, pi]), the elbow (sign of
+    sin q3) and the wrist (sign of sin q5); the wrist centre from the flange of the DH product."""
+    n = Q.shape[0]
+    F = np.zeros((n, 4, 4))
+    _fk_rows(Q, d, a, np.cos(alpha), np.sin(alpha), np.eye(4), F)
+    for k in range(n):
+        p05x, p05y = F[k, 0, 3] - d[5] * F[k, 0, 2], F[k, 1, 3] - d[5] * F[k, 1, 2]
+        x = Q[k, 0] - math.atan2(p05y, p05x) - math.pi / 2
+        w = x - _TWO_PI * np.rint(x / _TWO_PI)  # math.remainder's (-pi, pi]; its sign is what counts
+        out[k, 0] = 1 if w >= 0 else -1
+        out[k, 1] = 1 if math.sin(Q[k, 2]) >= 0 else -1
+        out[k, 2] = 1 if math.sin(Q[k, 4]) >= 0 else -1
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_turns(Q: np.ndarray, q_seed: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, out: np.ndarray,
+                  ok: np.ndarray) -> None:
+    """Each row of ``Q`` (M, 6) rad with every joint shifted by a whole number of turns to lie nearest
+    ``q_seed`` (6,) inside ``q_min``..``q_max`` (6,): of the turn nearest the seed and one turn either side,
+    the nearest inside the limits (the first of equals, in that order: one back, nearest, one on). Writes
+    ``out`` (M, 6) rad and ``ok`` (M,): whether every joint of the row has such a turn."""
+    for r in range(Q.shape[0]):
+        ok[r] = True
+        for j in range(6):
+            base = Q[r, j] + _TWO_PI * np.rint((q_seed[j] - Q[r, j]) / _TWO_PI)
+            found = False
+            best = 0.0
+            for k in (-1.0, 0.0, 1.0):
+                v = base + k * _TWO_PI
+                if q_min[j] <= v <= q_max[j] and (not found or abs(v - q_seed[j]) < abs(best - q_seed[j])):
+                    best = v
+                    found = True
+            if not found:
+                ok[r] = False
+                break
+            out[r, j] = best
+
+
+@numba.njit(cache=True, nogil=True)
 def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, sa: np.ndarray, q6_default: float,
                 Q: np.ndarray, valid: np.ndarray, W: np.ndarray) -> bool:
     """The up to 8 closed-form solutions for one flange pose ``T06`` (4, 4), written into ``Q`` (8, 6) rad
@@ -754,6 +795,9 @@ def warm_up() -> None:
             np.zeros((1, 6)), np.zeros(1, dtype=np.int8))
     solutions(T[0], 0.0, d, a, alpha, eye, eye, np.zeros((8, 6)), np.zeros(8, dtype=np.bool_),
               np.zeros(8, dtype=np.bool_), np.zeros((10, 4, 4)), np.zeros((8, 4, 4)))
+    signature_codes(q[None, :], d, a, alpha, np.zeros((1, 3), dtype=np.int64))
+    nearest_turns(q[None, :], q, np.full(6, -2 * _TWO_PI), np.full(6, 2 * _TWO_PI), np.zeros((1, 6)),
+                  np.zeros(1, dtype=np.bool_))
     path_bounds(np.vstack((q, q)), np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)),
                 np.zeros(1), np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)))
     # Three parts on joint 6 (a segment, a box, a half-space) and their three pairs, in one group.

@@ -121,32 +121,19 @@ class URKinematics:
 
     def signature(self, q: np.ndarray) -> ConfigSignature:
         """Configuration of ``q`` (6,) rad: shoulder branch, elbow and wrist signs."""
-        q = np.asarray(q, dtype=float).reshape(6)
-        T = self.fk(q)
-        p05 = T[:3, 3] - self._d[5] * T[:3, 2]
-        phi1 = math.atan2(p05[1], p05[0])
-        shoulder = 1 if _wrap_pi(q[0] - phi1 - math.pi / 2) >= 0 else -1
-        elbow = 1 if math.sin(q[2]) >= 0 else -1
-        wrist = 1 if math.sin(q[4]) >= 0 else -1
-        return ConfigSignature(shoulder, elbow, wrist)
+        return ConfigSignature(*self.signature_codes(q).tolist()[0])
 
     def signatures(self, Q: np.ndarray) -> list[ConfigSignature]:
-        """:meth:`signature` of every row of ``Q`` (M, 6) rad at once (the batched FK)."""
+        """:meth:`signature` of every row of ``Q`` (M, 6) rad at once."""
         return [ConfigSignature(a, b, c) for a, b, c in self.signature_codes(Q).tolist()]
 
     def signature_codes(self, Q: np.ndarray) -> np.ndarray:
-        """(M, 3) int: the shoulder, elbow and wrist signs (+-1) of :meth:`signatures` for ``Q`` (M, 6) rad."""
-        Q = np.asarray(Q, dtype=float).reshape(-1, 6)
-        if not len(Q):
-            return np.zeros((0, 3), dtype=int)
-        T = self.fk_batch(Q) @ self.T_tcp_flange
-        p05 = T[:, :3, 3] - self._d[5] * T[:, :3, 2]
-        x = Q[:, 0] - np.arctan2(p05[:, 1], p05[:, 0]) - math.pi / 2
-        w = x - _TWO_PI * np.round(x / _TWO_PI)  # math.remainder's (-pi, pi]; its sign is what counts
-        shoulder = np.where(w >= 0, 1, -1)
-        elbow = np.where(np.sin(Q[:, 2]) >= 0, 1, -1)
-        wrist = np.where(np.sin(Q[:, 4]) >= 0, 1, -1)
-        return np.column_stack([shoulder, elbow, wrist])
+        """(M, 3) int: the shoulder, elbow and wrist signs (+-1) of :meth:`signatures` for ``Q`` (M, 6) rad
+        (:func:`robot.ik_kernels.signature_codes`)."""
+        Q = np.ascontiguousarray(np.asarray(Q, dtype=float).reshape(-1, 6))
+        out = np.empty((len(Q), 3), dtype=np.int64)
+        ik_kernels.signature_codes(Q, self._d, self._a, self._alpha, out)
+        return out
 
     # ----------------------------------------------------------------------------------- inverse
     def refine(self, T_base_tcp: np.ndarray, q: np.ndarray, iterations: int = 10,
@@ -195,31 +182,26 @@ class URKinematics:
             sols.append(q)
         return sols
 
-    def _nearest_turn(self, q: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
-        """Shift each joint by multiples of 2 pi to be nearest the seed inside the limits."""
-        out = np.empty(6)
-        for j in range(6):
-            best = None
-            base = q[j] + _TWO_PI * round((q_seed[j] - q[j]) / _TWO_PI)
-            for k in (-1, 0, 1):
-                v = base + k * _TWO_PI
-                if self.q_min[j] <= v <= self.q_max[j] and (best is None or abs(v - q_seed[j]) < abs(best - q_seed[j])):
-                    best = v
-            if best is None:
-                return None
-            out[j] = best
-        return out
+    def nearest_turns(self, Q: np.ndarray, q_seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each row of ``Q`` (M, 6) rad with every joint shifted by whole turns to lie nearest ``q_seed`` (6,)
+        inside the limits (:func:`robot.ik_kernels.nearest_turns`): (M, 6) rad and (M,) whether the row has
+        such a turn for every joint."""
+        Q = np.ascontiguousarray(np.asarray(Q, dtype=float).reshape(-1, 6))
+        out, ok = np.empty_like(Q), np.empty(len(Q), dtype=bool)
+        ik_kernels.nearest_turns(Q, np.ascontiguousarray(q_seed, dtype=float).reshape(6), self.q_min, self.q_max,
+                                 out, ok)
+        return out, ok
 
     def ik(self, T_base_tcp: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
         """The IK solution for ``T_base_tcp`` (4, 4) closest (max joint difference, rad) to ``q_seed``
         (6,) inside the joint limits, or None when the pose is out of reach."""
         q_seed = np.asarray(q_seed, dtype=float).reshape(6)
+        sols = self.ik_all(T_base_tcp, q6_default=q_seed[5])
+        if not sols:
+            return None
+        turned, ok = self.nearest_turns(np.array(sols), q_seed)
         best, best_cost = None, math.inf
-        for q in self.ik_all(T_base_tcp, q6_default=q_seed[5]):
-            qs = self._nearest_turn(q, q_seed)
-            if qs is None:
-                continue
-            cost = float(np.max(np.abs(qs - q_seed)))
+        for qs, cost in zip(turned[ok], np.abs(turned[ok] - q_seed).max(axis=1).tolist(), strict=True):
             if cost < best_cost:
                 best, best_cost = qs, cost
         return best

@@ -72,13 +72,16 @@ def joint_move_target(kin: URKinematics, T_target: np.ndarray, q_now: np.ndarray
     those with the shoulder and elbow of ``q_now`` when there is one (a joint move that swings the elbow
     over is never the nearest a person means), otherwise among all; None when there is none."""
     q_now = np.asarray(q_now, dtype=float).reshape(6)
-    turned = [qs for q in kin.ik_all(T_target, q6_default=q_now[5])
-              if (qs := kin._nearest_turn(q, q_now)) is not None]
-    if not turned:
+    sols = kin.ik_all(T_target, q6_default=q_now[5])
+    if not sols:
         return None
-    sig, *sigs = kin.signatures(np.array([q_now, *turned]))
-    cost = [float(np.max(np.abs(qs - q_now))) for qs in turned]
-    same = [k for k, s in enumerate(sigs) if (s.shoulder, s.elbow) == (sig.shoulder, sig.elbow)]
+    turned, ok = kin.nearest_turns(np.array(sols), q_now)
+    turned = turned[ok]
+    if not len(turned):
+        return None
+    codes = kin.signature_codes(np.vstack([q_now[None, :], turned]))
+    cost = np.abs(turned - q_now).max(axis=1).tolist()
+    same = np.flatnonzero((codes[1:, :2] == codes[0, :2]).all(axis=1)).tolist()
     # The first of the nearest, as a scan over the solutions in order finds it.
     pick = min(same or range(len(turned)), key=cost.__getitem__)
     return turned[pick]
