@@ -134,6 +134,42 @@ def test_signature_changes_only_through_a_flip() -> None:
     assert kin.signature(q_elbow).elbow == -s0.elbow
 
 
+def test_signature_codes_match_the_wrist_centre_by_pinocchio_fk() -> None:
+    """The compiled signs against the definition on Pinocchio's flange pose, over random joints; the one
+    sample it may disagree on would sit within rounding of the shoulder's boundary, which these do not."""
+    kin = URKinematics("ur5e", T_FLANGE_TCP)
+    rng = np.random.default_rng(3)
+    Q = rng.uniform(-2 * np.pi, 2 * np.pi, (400, 6))
+    got = kin.signature_codes(Q)
+    for q, code in zip(Q, got, strict=True):
+        T = kin.fk(q)
+        p05 = T[:3, 3] - kin.ur.d_m[5] * T[:3, 2]
+        w = math.remainder(q[0] - math.atan2(p05[1], p05[0]) - math.pi / 2, 2 * math.pi)
+        assert abs(w) > 1e-9
+        want = [1 if w >= 0 else -1, 1 if math.sin(q[2]) >= 0 else -1, 1 if math.sin(q[4]) >= 0 else -1]
+        assert code.tolist() == want
+    assert [kin.signature(q) for q in Q[:5]] == kin.signatures(Q[:5])
+
+
+def test_nearest_turns_pick_the_nearest_turn_inside_the_limits() -> None:
+    """Every joint against a search over five turns either way: the same turn (to 1e-12 rad, the rounding
+    of adding whole turns in a different order), and no answer exactly where a joint has none inside."""
+    kin = URKinematics("ur5e", T_FLANGE_TCP)
+    rng = np.random.default_rng(4)
+    Q = rng.uniform(-np.pi, np.pi, (300, 6))
+    seeds = rng.uniform(-2.5 * np.pi, 2.5 * np.pi, (300, 6))
+    kin.q_min[0], kin.q_max[0] = -1.0, 1.0  # a joint with less than a turn of range: some rows have none
+    for q, seed in zip(Q, seeds, strict=True):
+        out, ok = kin.nearest_turns(q[None, :], seed)
+        want = []
+        for j in range(6):
+            inside = [v for v in (q[j] + 2 * np.pi * n for n in range(-5, 6)) if kin.q_min[j] <= v <= kin.q_max[j]]
+            want.append(min(inside, key=lambda v, j=j: abs(v - seed[j])) if inside else None)
+        assert bool(ok[0]) == all(v is not None for v in want)
+        if ok[0]:
+            assert np.abs(out[0] - np.array(want)).max() <= 1e-12
+
+
 def test_ik_near_tracks_small_moves_and_refuses_big_ones() -> None:
     kin = URKinematics("ur5e", T_FLANGE_TCP)
     q = np.array([0.2, -1.1, 1.3, -1.6, -1.4, 0.3])
