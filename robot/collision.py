@@ -186,6 +186,8 @@ class CellCollision:
                                      for i, j in pairs], dtype=bool)
         # Lever arm of each joint: the farthest any part downstream of it can be from its axis (metres).
         self._lever_m = self._levers()
+        # The object's box and its shrunk copy for the tool, moved to each frame's object.
+        self._object_parts = [i for i, p in enumerate(parts) if p.group in ("object", "object_tool")]
         self._build_groups()
         self.n_evaluations = 0
 
@@ -272,6 +274,7 @@ class CellCollision:
         self._pair_a = np.array([i for i, _ in self.pairs], dtype=np.int64)
         self._pair_b = np.array([j for _, j in self.pairs], dtype=np.int64)
         self._pair_on = {False: np.ones(len(self.pairs), dtype=bool), True: ~self._tip_object}
+        self._any_pair_on = {k: bool(v.any()) for k, v in self._pair_on.items()}
         self._g_ptr = np.cumsum([0] + [len(g.pairs) for g in self._groups]).astype(np.int64)
         self._g_pairs = np.array([k for g in self._groups for k in g.pairs], dtype=np.int64)
         self._own_i = self._own.astype(np.int64)
@@ -303,17 +306,17 @@ class CellCollision:
         metres, without rebuilding the model: the same cell with the next frame's object."""
         lo, hi = np.asarray(min_m, dtype=float), np.asarray(max_m, dtype=float)
         c = self.min_clearance_m
-        centre = pin.SE3(np.eye(3), 0.5 * (lo + hi))
-        for i, p in enumerate(self.parts):
-            if p.group not in ("object", "object_tool"):
-                continue
+        centre_m = 0.5 * (lo + hi)
+        centre = pin.SE3(np.eye(3), centre_m)
+        for i in self._object_parts:
+            p = self.parts[i]
             size = hi - lo if p.group == "object" else np.maximum(hi - lo - 2 * c, 1e-4)
             g = self.geom_model.geometryObjects[i]
             g.geometry.halfSide = 0.5 * size
             g.placement = centre
             T = np.eye(4)
-            T[:3, 3] = 0.5 * (lo + hi)
-            self.parts[i] = Part(p.name, p.link, p.kind, tuple(float(v) for v in size), p.joint, T, p.group, p.index,
+            T[:3, 3] = centre_m
+            self.parts[i] = Part(p.name, p.link, p.kind, tuple(size.tolist()), p.joint, T, p.group, p.index,
                                  p.credit_m)
             self._set_part_shape(i)
 
@@ -366,7 +369,8 @@ class CellCollision:
         F = np.asarray(fractions, dtype=float).reshape(-1)
         c = self.min_clearance_m
         best = [Clearance(move, np.inf, 0.0, "", "", "cell", 0), Clearance(move, np.inf, 0.0, "", "", "arm", 0)]
-        if not self._pair_on[bool(tip_may_enter_object)].any():
+        pair_on = self._pair_on[bool(tip_may_enter_object)]
+        if not self._any_pair_on[bool(tip_may_enter_object)]:
             return self._summary(best, 0)
         flange = (np.zeros((0, 4, 4)) if flange_poses is None
                   else np.ascontiguousarray(flange_poses, dtype=float).reshape(len(Q), 4, 4))
@@ -374,14 +378,12 @@ class CellCollision:
             np.ascontiguousarray(Q), np.ascontiguousarray(F), flange, _PIECE_RAD, self._placements, self._g_joint,
             self._g_centre, self._g_radius, self._g_mask, self._group_lever, self._flange_groups, self._flange_arms)
         N = len(Q)
-        V = np.diff(Q, axis=0)
         # Where to ask coal (conservative advancement on lower bounds, compiled), then coal at the records
         # that can matter, nearest first: a record whose bound is above the clearance and above the least
         # distance coal has found for its kind (the cell, the arm's own) cannot change the report.
         cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = ik_kernels.schedule_checks(
             Q, Bt, self._placements, self._p_joint, self._p_T, self._p_kind, self._p_axis, self._p_half,
-            self._p_radius, self._p_h, self._pair_a, self._pair_b, self._pair_on[bool(tip_may_enter_object)],
-            self._own_i, self._g_ptr, self._g_pairs, c)
+            self._p_radius, self._p_h, self._pair_a, self._pair_b, pair_on, self._own_i, self._g_ptr, self._g_pairs, c)
         model, data, gm, gd = self.pin_model, self.pin_data, self.geom_model, self.geom_data
         placed = -1
         n_eval = 0
@@ -395,7 +397,7 @@ class CellCollision:
                 k = min(int(t), N - 2) if N > 1 else 0
                 u = t - k
                 if ci != placed:
-                    pin.updateGeometryPlacements(model, data, gm, gd, Q[k] + u * V[k] if N > 1 else Q[0])
+                    pin.updateGeometryPlacements(model, data, gm, gd, Q[k] + u * (Q[k + 1] - Q[k]) if N > 1 else Q[0])
                     placed = ci
                 n_eval += 1
                 d = pin.computeDistance(gm, gd, p).min_distance

@@ -175,11 +175,11 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
     if traj_cfg.retreat_move == "joint" and len(mats) > 1:
         joint_into.add(len(mats) - 1)
     t0 = time.perf_counter()
-    joint_checks, joints, per_wp = _joint_space_checks(mats, names, kin, safety, q_current, joint_into)
+    T_now = kin.fk_tcp(q_current)
+    joint_checks, joints, per_wp = _joint_space_checks(mats, names, kin, safety, q_current, T_now, joint_into)
     t_walk = time.perf_counter()
     checks.extend(joint_checks)
 
-    T_now = kin.fk_tcp(q_current)
     dist = float(np.linalg.norm(mats[0][:3, 3] - T_now[:3, 3]))
     problems = ([f"{_wp(0, names)} is {dist:.3f} m from the current TCP, more than max_start_distance_m "
                  f"{safety.max_start_distance_m:.3f} m"] if not dist <= safety.max_start_distance_m else [])
@@ -187,7 +187,7 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
 
     home = joints[-1] if traj_cfg.return_home and joints and joints[-1] is not None else None
     t_col = time.perf_counter()
-    collision, clearances = _collision_check(traj, kin, safety, q_current, per_wp, cell, home,
+    collision, clearances = _collision_check(traj, kin, safety, q_current, T_now[:3, 3], per_wp, cell, home,
                                              frozenset(joint_into))
     checks.append(collision)
     timings_ms = {"reach_walk": (t_walk - t0) * 1e3, "collision": (time.perf_counter() - t_col) * 1e3}
@@ -207,7 +207,7 @@ def trajectory_moves(names: list[str]) -> list[tuple[str, int, int]]:
 
 
 def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinematics, safety: SafetyConfig,
-                        q_current: np.ndarray, joint_into: set[int]
+                        q_current: np.ndarray, T_now: np.ndarray, joint_into: set[int]
                         ) -> tuple[list[Check], list[np.ndarray | None], list[np.ndarray]]:
     """Reach, joint limits, configuration and joint steps along current -> waypoint 0 -> ... -> last,
     the joints at each waypoint (None where IK failed there) and, per waypoint, the joints of every
@@ -219,7 +219,7 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
     # The linear moves in runs between joint moves, each run walked at once (the line into waypoint i starts
     # at waypoint i - 1 whatever the joints); a joint move's target solved alone.
     runs: list[tuple[str, np.ndarray, list[int]]] = []
-    T_prev = kin.fk_tcp(q_current)
+    T_prev = T_now
     finite = np.isfinite(np.asarray(mats, dtype=float).reshape(-1, 4, 4)).all(axis=(1, 2)).tolist()
     seg_len: dict[int, float] = {}  # the length of the line into each waypoint (m)
     for i, T in enumerate(mats):
@@ -359,38 +359,41 @@ def cell_collision(kin: URKinematics, safety: SafetyConfig, T_base_camera: np.nd
 
 
 def _collision_check(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, q_current: np.ndarray,
-                     per_wp: list[np.ndarray], cell: dict, q_retreat_for_home: np.ndarray | None,
+                     p_now: np.ndarray, per_wp: list[np.ndarray], cell: dict, q_retreat_for_home: np.ndarray | None,
                      joint_into: frozenset[int] = frozenset()) -> tuple[Check, list[Clearance]]:
     """The arm, the tool and the cell along every move (:mod:`robot.collision`), from the joints of the
-    reach walk; a move with a sample out of reach is not checked (the reach check has failed)."""
+    reach walk (the first from ``q_current`` (6,) rad, its TCP at ``p_now`` (3,) m, base frame); a move with a
+    sample out of reach is not checked (the reach check has failed)."""
     with _CELLS_LOCK:
         cc = cell_collision(kin, safety, **cell)
-        return _check_cell_moves(cc, traj, kin, q_current, per_wp, q_retreat_for_home, joint_into)
+        return _check_cell_moves(cc, traj, kin, q_current, p_now, per_wp, q_retreat_for_home, joint_into)
 
 
 def _check_cell_moves(cc: CellCollision, traj: Trajectory, kin: URKinematics, q_current: np.ndarray,
-                      per_wp: list[np.ndarray], q_retreat_for_home: np.ndarray | None, joint_into: frozenset[int]
-                      ) -> tuple[Check, list[Clearance]]:
+                      p_now: np.ndarray, per_wp: list[np.ndarray], q_retreat_for_home: np.ndarray | None,
+                      joint_into: frozenset[int]) -> tuple[Check, list[Clearance]]:
     names = traj.names
     P = traj.positions_m
     moves, skipped = [], []
-    p_now = kin.fk_tcp(q_current)[:3, 3]
     for label, lo, hi in trajectory_moves(names):
         if lo == 0:
             q0 = q_current
         else:
             q0 = per_wp[lo - 1][-1] if len(per_wp[lo - 1]) else np.full(6, np.nan)
-        ends = [p_now if lo == 0 else P[lo - 1]] + [P[j] for j in range(lo, hi + 1)]
-        seg_len = np.linalg.norm(np.diff(np.array(ends), axis=0), axis=1)
+        ends = np.vstack([p_now if lo == 0 else P[lo - 1], P[lo:hi + 1]])
+        seg_len = np.linalg.norm(np.diff(ends, axis=0), axis=1)
         length = float(seg_len.sum())
-        knots, fracs, done = [np.asarray(q0, dtype=float)[None, :]], [np.zeros(1)], 0.0
-        for j, L in zip(range(lo, hi + 1), seg_len.tolist(), strict=True):
-            n = len(per_wp[j])
-            knots.append(per_wp[j])
-            # How far along the move by TCP distance, as a person reads "62% along".
-            fracs.append((done + L * np.arange(1, n + 1) / n) / length if length > 0 else np.ones(n))
-            done += L
-        K = np.vstack(knots)
+        K = np.vstack([np.asarray(q0, dtype=float)[None, :], *per_wp[lo:hi + 1]])
+        # How far along the move by TCP distance, as a person reads "62% along": sample k (1..n) of the n
+        # into a waypoint is k / n of the way along the line into it, after the lines before it.
+        counts = np.array([len(x) for x in per_wp[lo:hi + 1]])
+        if length > 0:
+            line = np.repeat(np.arange(len(counts)), counts)
+            k = np.arange(len(line)) - np.repeat(np.cumsum(counts) - counts, counts) + 1
+            done = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
+            fracs = [np.zeros(1), (done[line] + seg_len[line] * k / counts[line]) / length]
+        else:
+            fracs = [np.zeros(1), np.ones(len(K) - 1)]
         if len(K) < 2 or not np.all(np.isfinite(K)):
             skipped.append(label)
             continue
