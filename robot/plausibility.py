@@ -17,8 +17,14 @@ from robot.trajectory import Trajectory
 
 def tool_tilt_deg(T_base_tcp: np.ndarray) -> float:
     """Angle (deg) between the tool's z axis (the direction it points) and straight down, base -z."""
-    z = np.asarray(T_base_tcp, dtype=float)[:3, 2]
-    return float(np.degrees(np.arccos(np.clip(-z[2] / max(np.linalg.norm(z), 1e-12), -1.0, 1.0))))
+    return float(tool_tilts_deg(np.asarray(T_base_tcp, dtype=float)[None])[0])
+
+
+def tool_tilts_deg(T_base_tcp: np.ndarray) -> np.ndarray:
+    """(K,) :func:`tool_tilt_deg` of each of the poses (K, 4, 4) at once."""
+    Z = np.asarray(T_base_tcp, dtype=float).reshape(-1, 4, 4)[:, :3, 2]
+    norm = np.sqrt(np.einsum("ij,ij->i", Z, Z))
+    return np.degrees(np.arccos(np.clip(-Z[:, 2] / np.maximum(norm, 1e-12), -1.0, 1.0)))
 
 
 def check_plausibility(traj: Trajectory, safety: SafetyConfig, T_base_camera: np.ndarray | None = None) -> list[Check]:
@@ -37,14 +43,15 @@ def check_plausibility(traj: Trajectory, safety: SafetyConfig, T_base_camera: np
     checks: list[Check] = []
 
     problems = []
-    worst = 0.0
-    for i, (_, T) in enumerate(traj.poses):
-        tilt = tool_tilt_deg(T)
-        worst = max(worst, tilt) if np.isfinite(tilt) else worst
-        if not tilt <= safety.max_tool_tilt_deg:
-            way = "upwards" if T[2, 2] > 0 else "sideways"
-            problems.append(f"{_wp(i, names)}: the tool points {way}, {tilt:.0f} deg from straight down "
-                            f"(max_tool_tilt_deg {safety.max_tool_tilt_deg:.0f})")
+    mats = np.asarray(traj.matrices, dtype=float).reshape(-1, 4, 4)
+    tilts = tool_tilts_deg(mats)
+    finite = tilts[np.isfinite(tilts)]
+    worst = max(0.0, float(finite.max())) if len(finite) else 0.0
+    for i in np.flatnonzero(~(tilts <= safety.max_tool_tilt_deg)).tolist():
+        tilt, T = float(tilts[i]), mats[i]
+        way = "upwards" if T[2, 2] > 0 else "sideways"
+        problems.append(f"{_wp(i, names)}: the tool points {way}, {tilt:.0f} deg from straight down "
+                        f"(max_tool_tilt_deg {safety.max_tool_tilt_deg:.0f})")
     checks.append(_check("tool_direction", problems,
                          f"tool within {worst:.1f} deg of straight down <= {safety.max_tool_tilt_deg:.0f} deg"))
 
