@@ -137,8 +137,13 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
 
     # Every comparison below is written so that NaN fails it: NaN is neither inside a limit nor outside it.
     problems = []
-    for i, p in enumerate(P):
-        if not np.all(np.isfinite(mats[i])):
+    M = np.asarray(mats, dtype=float).reshape(-1, 4, 4)
+    finite = np.isfinite(M).all(axis=(1, 2))
+    # Only the waypoints with something to say are looked at one by one (in order, as every one would be).
+    outside = ~finite | (P < lo).any(axis=1) | (P > hi).any(axis=1) if len(P) else finite
+    for i in np.flatnonzero(outside).tolist():
+        p = P[i]
+        if not finite[i]:
             problems.append(f"{_wp(i, names)}: pose is not finite (NaN or infinity)")
             continue
         for k, axis in enumerate("xyz"):
@@ -176,7 +181,8 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
         joint_into.add(len(mats) - 1)
     t0 = time.perf_counter()
     T_now = kin.fk_tcp(q_current)
-    joint_checks, joints, per_wp = _joint_space_checks(mats, names, kin, safety, q_current, T_now, joint_into)
+    joint_checks, joints, per_wp = _joint_space_checks(mats, names, kin, safety, q_current, T_now, joint_into,
+                                                       finite.tolist())
     t_walk = time.perf_counter()
     checks.extend(joint_checks)
 
@@ -207,12 +213,14 @@ def trajectory_moves(names: list[str]) -> list[tuple[str, int, int]]:
 
 
 def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinematics, safety: SafetyConfig,
-                        q_current: np.ndarray, T_now: np.ndarray, joint_into: set[int]
+                        q_current: np.ndarray, T_now: np.ndarray, joint_into: set[int], finite: list[bool]
                         ) -> tuple[list[Check], list[np.ndarray | None], list[np.ndarray]]:
     """Reach, joint limits, configuration and joint steps along current -> waypoint 0 -> ... -> last,
     the joints at each waypoint (None where IK failed there) and, per waypoint, the joints of every
     sample of the move into it ((n, 6); rows of NaN where IK failed).
 
+    T_now: (4, 4) the TCP at ``q_current``. finite: per waypoint, whether its pose is finite (the others
+    are out of reach and skipped).
     joint_into: the waypoints reached by a joint move: solved once, nearest the joints before, and not
     walked (a joint move goes straight in joint space; its path is checked for collisions)."""
     reach, limits, flips, steps = [], [], [], []
@@ -220,12 +228,11 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
     # at waypoint i - 1 whatever the joints); a joint move's target solved alone.
     runs: list[tuple[str, np.ndarray, list[int]]] = []
     T_prev = T_now
-    finite = np.isfinite(np.asarray(mats, dtype=float).reshape(-1, 4, 4)).all(axis=(1, 2)).tolist()
-    seg_len: dict[int, float] = {}  # the length of the line into each waypoint (m)
+    line_from: dict[int, np.ndarray] = {}  # the pose the line into each waypoint starts from
     for i, T in enumerate(mats):
         if not finite[i]:
             continue
-        seg_len[i] = float(np.linalg.norm(T[:3, 3] - T_prev[:3, 3]))
+        line_from[i] = T_prev
         if i in joint_into:
             runs.append(("joint", T_prev, [i]))
         elif runs and runs[-1][0] == "line":
@@ -290,7 +297,8 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
             i = int(wp[k])
             if not line[k]:
                 return f"{_wp(i, names)} (joint move)"
-            return _where(i - 1, i, float(d_m[k]), seg_len[i], names)
+            seg_len_m = float(np.linalg.norm(mats[i][:3, 3] - line_from[i][:3, 3]))
+            return _where(i - 1, i, float(d_m[k]), seg_len_m, names)
 
         for k in np.flatnonzero(~solved | (on_line & (changed | (step > limit)))).tolist():
             if not solved[k]:

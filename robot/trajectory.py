@@ -121,9 +121,19 @@ def resample_path(points_m: np.ndarray, normals: np.ndarray, spacing_m: float) -
 
     Returns ((M, 3) points, (M, 3) unit normals interpolated along the arc). Repeated points are dropped.
     """
+    keep, s, s_new, P_new = _resample_points(points_m, spacing_m)
+    Nn = normals[keep]
+    N_new = np.column_stack([np.interp(s_new, s, Nn[:, k]) for k in range(3)])
+    return P_new, _unit_rows(N_new, "normals")
+
+
+def _resample_points(points_m: np.ndarray, spacing_m: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The points of :func:`resample_path`: (keep (N,) bool, the input points that are not repeats; s (K,) m
+    their arc length; s_new (M,) m and (M, 3) the resampled points' arc lengths and points)."""
     step = np.linalg.norm(np.diff(points_m, axis=0), axis=1)
     keep = np.concatenate([[True], step > 1e-9])
-    P, Nn = points_m[keep], normals[keep]
+    P = points_m[keep]
     if len(P) < 2:
         raise TrajectoryError("path: needs at least 2 distinct points")
     s = _arc_length(P)
@@ -131,8 +141,7 @@ def resample_path(points_m: np.ndarray, normals: np.ndarray, spacing_m: float) -
     m = max(2, math.ceil(length / spacing_m - 1e-9) + 1)
     s_new = np.linspace(0.0, length, m)
     P_new = np.column_stack([np.interp(s_new, s, P[:, k]) for k in range(3)])
-    N_new = np.column_stack([np.interp(s_new, s, Nn[:, k]) for k in range(3)])
-    return P_new, _unit_rows(N_new, "normals")
+    return keep, s, s_new, P_new
 
 
 def smooth_normals(s_in_m: np.ndarray, normals: np.ndarray, s_out_m: np.ndarray, sigma_m: float) -> np.ndarray:
@@ -199,9 +208,7 @@ def build_trajectory(path_base_m: np.ndarray, normals_base: np.ndarray, cfg: Tra
         raise TrajectoryError(f"path: needs at least 2 points, got {len(P_in)}")
     N_in = _unit_rows(N_in, "normals")
 
-    P, _ = resample_path(P_in, N_in, cfg.spacing_m)
-    keep = np.concatenate([[True], np.linalg.norm(np.diff(P_in, axis=0), axis=1) > 1e-9])
-    s_in = _arc_length(P_in[keep])
+    keep, s_in, _, P = _resample_points(P_in, cfg.spacing_m)
     # At least one input step wide, so sparse input still has neighbours (two points: plain interpolation).
     sigma_m = max(cfg.spacing_m, float(np.diff(s_in).max()))
     N = smooth_normals(s_in, N_in[keep], _arc_length(P), sigma_m=sigma_m)
