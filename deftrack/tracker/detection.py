@@ -3,10 +3,12 @@
 Coarse to fine, so that no per-pixel work touches the whole frame: threshold HSV on a decimated view
 (about 160 px wide; the HSV test is one compiled pass, ``kernels.white_mask``), clean it with
 morphology, take the connected components above ``min_area_px``, pick the target, then redo the
-threshold at full resolution inside the target's box only. White parts within about four coarse
-pixels of each other count as one object (a shaded groove must not cut it apart). The AOI mask is the
-convex hull of the target's white pixels, eroded by ``edge_erode_px`` to drop flying pixels at the
-outline, and restricted to pixels with valid depth.
+threshold at full resolution inside the target's box, opened by an ellipse of ``morph_kernel_px``. White
+parts within about four coarse pixels of each other count as one object (a shaded groove must not cut it
+apart). The AOI mask is the convex hull of the target's opened white pixels, eroded by ``edge_erode_px``
+to drop flying pixels at the outline, and restricted to pixels with valid depth. The hull needs only each
+row's first and last such pixel, so the full-resolution test and opening are made from each row's ends
+inwards as far as the outline (``kernels.target_rows``), not over the whole box.
 """
 
 from __future__ import annotations
@@ -67,17 +69,16 @@ def _half_widths(size_px: int) -> np.ndarray:
     return out
 
 
-def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int, close: bool = True) -> np.ndarray:
-    """(h, w) uint8 0 / 255: the (h, w, 3) RGB pixels (any strides) within the HSV range, opened (and
-    closed) with an ellipse of ``kernel_px``."""
+def _white_mask(rgb: np.ndarray, cfg: DetectionConfig, kernel_px: int) -> np.ndarray:
+    """(h, w) uint8 0 / 255: the (h, w, 3) RGB pixels (any strides) within the HSV range, opened and closed
+    with an ellipse of ``kernel_px``."""
     dlo, dhi, check_h = kernels.white_tables(tuple(cfg.hsv_low), tuple(cfg.hsv_high))
     mask = kernels.white_mask(kernels.writable(rgb), dlo, dhi, check_h, cfg.hsv_low[0], cfg.hsv_high[0],
                               kernels.HSV_HDIV)
     k = _kernel(kernel_px)
     if k is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
-        if close:
-            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
     return mask
 
 
@@ -100,42 +101,34 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     sx, sy = W / ws, H / hs
     coarse = _white_mask(small, cfg, max(1, round(cfg.morph_kernel_px / step)))
     # Parts of one object split by a shaded groove are grouped by a small dilation.
-    grouped = cv2.dilate(coarse, _GROUP_KERNEL)
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(grouped, connectivity=8)
-    white = coarse > 0
-    areas = np.bincount(labels[white], minlength=n)[1:].astype(np.float64) * (sx * sy)
-    ok = np.flatnonzero(areas >= cfg.min_area_px) + 1
-    if ok.size == 0:
-        biggest = int(areas.max()) if areas.size else 0
-        return f"no white object of at least {cfg.min_area_px} px (largest about {biggest} px)"
-    if cfg.target == "center":
-        c = centroids[ok] * np.array([sx, sy]) - np.array([(W - 1) / 2.0, (H - 1) / 2.0])
-        target = int(ok[np.argmin((c * c).sum(axis=1))])
-    else:
-        target = int(ok[np.argmax(areas[ok - 1])])
+    n, labels = cv2.connectedComponents(cv2.dilate(coarse, _GROUP_KERNEL), connectivity=8)
+    target, x, y, w, h, biggest = kernels.coarse_target(labels, n, coarse, sx, sy, W, H, float(cfg.min_area_px),
+                                                        cfg.target == "center")
+    if target < 0:
+        return f"no white object of at least {cfg.min_area_px} px (largest about {int(biggest)} px)"
 
-    x, y, w, h = (int(v) for v in stats[target, :4])
     pad = int(np.ceil(max(sx, sy))) + cfg.morph_kernel_px
     x0, y0 = max(0, int(x * sx) - pad), max(0, int(y * sy) - pad)
     x1, y1 = min(W, int((x + w) * sx) + pad), min(H, int((y + h) * sy) + pad)
-    # No closing here: the convex hull below fills whatever closing would.
-    fine = _white_mask(color_rgb[y0:y1, x0:x1], cfg, cfg.morph_kernel_px, close=False)
-    ys = np.minimum((np.arange(y0, y1) / sy).astype(np.int64), hs - 1)
-    xs = np.minimum((np.arange(x0, x1) / sx).astype(np.int64), ws - 1)
-    contours, _ = cv2.findContours(fine, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    # Other objects' white parts in the box are told apart by their outlines' coarse labels, not per
-    # pixel: coarse components are several coarse pixels apart, so their full-resolution parts never
-    # share an outline.
-    contours = [c for c in contours if np.any(labels[ys[c[:, 0, 1]], xs[c[:, 0, 0]]] == target)]
-    if not contours:
-        return "the white object vanished at full resolution"
+    # The white test opened at full resolution in the target's box, from each row's ends inwards only as far
+    # as the target's outline (the hull needs each row's first and last pixel, nothing inside). Other
+    # objects' white parts in the box are told apart by the coarse labels of the eroded pixels: coarse
+    # components are at least five coarse pixels apart and each one's cells reach two past its white ones,
+    # so an eroded pixel lies in its own object's cells unless it is a sliver reaching three or more coarse
+    # pixels past every coarse sample of its object. No closing here: the convex hull fills whatever
+    # closing would.
+    dlo, dhi, check_h = kernels.white_tables(tuple(cfg.hsv_low), tuple(cfg.hsv_high))
+    first, last = kernels.target_rows(kernels.writable(color_rgb[y0:y1, x0:x1]), dlo, dhi, check_h,
+                                      cfg.hsv_low[0], cfg.hsv_high[0], kernels.HSV_HDIV,
+                                      _half_widths(cfg.morph_kernel_px), labels, target, y0, x0, sy, sx)
     # The AOI is the convex hull of the object's white parts: a box-shaped object's top face, including
     # a groove that is too shaded to pass as white.
-    hull = cv2.convexHull(np.concatenate(contours))
-    filled = np.zeros_like(fine)
-    cv2.fillConvexPoly(filled, hull, 1)
+    hull = kernels.rows_hull(first, last)
+    if hull.shape[0] == 0:
+        return "the white object vanished at full resolution"
     bx, by, bw, bh = cv2.boundingRect(hull)
-    filled = filled[by:by + bh, bx:bx + bw]
+    filled = np.zeros((bh, bw), np.uint8)
+    cv2.fillConvexPoly(filled, hull - np.array([bx, by], np.int32), 1)
     X0, Y0 = x0 + bx, y0 + by
     # A contiguous copy of the box's depth (a few hundred kB): the kernels that read it per pixel run
     # several times faster on contiguous rows than on a view into the frame, and it is writable also when

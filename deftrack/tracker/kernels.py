@@ -50,27 +50,288 @@ def white_mask(rgb, dlo, dhi, check_h, h_lo, h_hi, hdiv):  # pragma: no cover - 
     in one pass, with no HSV image. ``hdiv``: ``HSV_HDIV``."""
     h, w = rgb.shape[0], rgb.shape[1]
     out = np.empty((h, w), dtype=np.uint8)
-    half = 1 << (_HSV_SHIFT - 1)
     for y in range(h):
         for x in range(w):
-            r = np.int64(rgb[y, x, 0])
-            g = np.int64(rgb[y, x, 1])
-            b = np.int64(rgb[y, x, 2])
-            v = max(r, max(g, b))
-            diff = v - min(r, min(g, b))
-            ok = (diff >= dlo[v]) & (diff <= dhi[v])
-            if ok and check_h:
-                if v == r:
-                    hh = g - b
-                elif v == g:
-                    hh = b - r + 2 * diff
-                else:
-                    hh = r - g + 4 * diff
-                hh = (hh * hdiv[diff] + half) >> _HSV_SHIFT
-                if hh < 0:
-                    hh += 180
-                ok = hh >= h_lo and hh <= h_hi
-            out[y, x] = 255 if ok else 0
+            out[y, x] = 255 if _white_pixel(rgb, y, x, dlo, dhi, check_h, h_lo, h_hi, hdiv) else 0
+    return out
+
+
+# --- detection ---------------------------------------------------------------------------------------
+# Algorithm 1 (``detection.py``): the coarse components' figures, and the target's outline at full
+# resolution found from each row's ends inwards, so that the HSV test and the opening touch a band along
+# the outline, not the whole box.
+
+
+@numba.njit(**_JIT)
+def _white_pixel(rgb, y, x, dlo, dhi, check_h, h_lo, h_hi, hdiv):  # pragma: no cover - compiled
+    """Whether pixel (y, x) of the (h, w, 3) uint8 RGB image lies in the HSV range (see ``white_mask``)."""
+    r = np.int64(rgb[y, x, 0])
+    g = np.int64(rgb[y, x, 1])
+    b = np.int64(rgb[y, x, 2])
+    v = max(r, max(g, b))
+    diff = v - min(r, min(g, b))
+    ok = (diff >= dlo[v]) & (diff <= dhi[v])
+    if ok and check_h:
+        if v == r:
+            hh = g - b
+        elif v == g:
+            hh = b - r + 2 * diff
+        else:
+            hh = r - g + 4 * diff
+        hh = (hh * hdiv[diff] + (1 << (_HSV_SHIFT - 1))) >> _HSV_SHIFT
+        if hh < 0:
+            hh += 180
+        ok = hh >= h_lo and hh <= h_hi
+    return ok
+
+
+@numba.njit(**_JIT)
+def coarse_target(labels, n, white, sx, sy, width, height, min_area_px, by_center):  # pragma: no cover - compiled
+    """The target among the coarse components: (hs, ws) int32 ``labels`` (``n`` of them, 0 = none) of the
+    grouped mask, (hs, ws) uint8 ``white`` the coarse HSV test (non-zero = white). A component's area is
+    its white pixels times ``sx * sy`` (full-resolution px per coarse px); the target is the largest of
+    those with an area >= ``min_area_px``, or with ``by_center`` the one whose centroid (of the grouped
+    pixels, times sx, sy) lies nearest the centre of the (width, height) px frame; the first on a tie.
+    (label, or -1 when no area is large enough; its x, y, w, h in coarse px; the largest area in px)."""
+    hs, ws = labels.shape
+    count = np.zeros(n, dtype=np.int64)
+    size = np.zeros(n, dtype=np.int64)
+    sum_x = np.zeros(n, dtype=np.int64)
+    sum_y = np.zeros(n, dtype=np.int64)
+    x_min = np.full(n, ws, dtype=np.int64)
+    x_max = np.full(n, -1, dtype=np.int64)
+    y_min = np.full(n, hs, dtype=np.int64)
+    y_max = np.full(n, -1, dtype=np.int64)
+    for y in range(hs):
+        for x in range(ws):
+            lab = labels[y, x]
+            if lab == 0:
+                continue
+            size[lab] += 1
+            sum_x[lab] += x
+            sum_y[lab] += y
+            x_min[lab] = min(x_min[lab], x)
+            x_max[lab] = max(x_max[lab], x)
+            y_min[lab] = min(y_min[lab], y)
+            y_max[lab] = max(y_max[lab], y)
+            if white[y, x] != 0:
+                count[lab] += 1
+    scale = sx * sy
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    target = -1
+    biggest = 0.0
+    best = 0.0
+    for lab in range(1, n):
+        area = np.float64(count[lab]) * scale
+        biggest = area if lab == 1 else max(biggest, area)
+        if not area >= min_area_px:
+            continue
+        if by_center:
+            dx = sum_x[lab] / np.float64(size[lab]) * sx - cx
+            dy = sum_y[lab] / np.float64(size[lab]) * sy - cy
+            key = -(dx * dx + dy * dy)
+        else:
+            key = area
+        if target < 0 or key > best:
+            target, best = lab, key
+    if target < 0:
+        return -1, 0, 0, 0, 0, biggest
+    return (target, x_min[target], y_min[target], x_max[target] - x_min[target] + 1,
+            y_max[target] - y_min[target] + 1, biggest)
+
+
+#: Columns by which a row's band of HSV tests grows at a time (one loop over them, not one test at a time).
+_BAND_STEP_PX = 8
+
+
+@numba.njit(**_JIT)
+def _first_eroded(rgb, xs, ys, labels, target, start, stop, half_widths, dlo, dhi, check_h, h_lo, h_hi,
+                  hdiv):  # pragma: no cover - compiled
+    """(h,) int64: in each row y of the box ``rgb`` ((h, w, 3) uint8 RGB, any strides: a view mirrored left
+    to right gives the last ones), the first column in [start[y], stop[y]] where the HSV test (see
+    ``white_mask``) eroded by the structuring element ``half_widths`` ((2r + 1,) int64 half-width of its
+    run of ones per row, -1 for an empty row; outside the box counts as white, as in ``cv2.erode``) is
+    white and the coarse pixel labels[ys[y], xs[x]] is ``target``; -1 where there is none.
+
+    Each row is searched from its start, first by one HSV test per width of the element's middle row
+    (the widest), then past every pixel that rules a column out (by the half-width of the element's row
+    that met it). Those HSV tests are made in a band per row that grows from the first column any search
+    can reach in it by ``_BAND_STEP_PX`` columns at a time; it holds the length of the white run ending
+    at each column, so that a row of the element is one look-up."""
+    h, w = rgb.shape[0], rgb.shape[1]
+    r = (half_widths.shape[0] - 1) // 2
+    reach = 0
+    for k in range(2 * r + 1):
+        reach = max(reach, half_widths[k])
+    # Where each row's search can begin: past the element's middle row's widths of pixels that are not
+    # white, tested one per width (every column before a white one has one of them in its middle row).
+    mid = half_widths[r]
+    begin = np.full(h, w, dtype=np.int64)
+    for y in range(h):
+        q = start[y] + mid
+        while q - mid <= stop[y]:
+            if q >= w or _white_pixel(rgb, y, q, dlo, dhi, check_h, h_lo, h_hi, hdiv):
+                begin[y] = q - mid
+                break
+            q += 2 * mid + 1
+    band_start = np.full(h, w, dtype=np.int64)
+    for y in range(h):
+        if begin[y] > stop[y]:
+            continue
+        for yy in range(max(y - r, 0), min(y + r, h - 1) + 1):
+            band_start[yy] = min(band_start[yy], max(begin[y] - reach, 0))
+    band_end = band_start.copy()
+    runs = np.empty((h, w), dtype=np.int32)
+    out = np.full(h, -1, dtype=np.int64)
+    for y in range(h):
+        x = begin[y]
+        i = ys[y]
+        while x <= stop[y]:
+            if labels[i, xs[x]] != target:
+                x += 1
+                continue
+            nxt = x
+            for k in range(2 * r + 1):
+                dy = (k + 1) // 2 if k % 2 else -(k // 2)
+                hw = half_widths[dy + r]
+                yy = y + dy
+                if hw < 0 or yy < 0 or yy >= h:
+                    continue
+                lo, hi = max(x - hw, 0), min(x + hw, w - 1)
+                if hi >= band_end[yy]:
+                    a = band_end[yy]
+                    b = min(max(hi + 1, a + _BAND_STEP_PX), w)
+                    run = runs[yy, a - 1] if a > band_start[yy] else 0
+                    for xx in range(a, b):
+                        ok = _white_pixel(rgb, yy, xx, dlo, dhi, check_h, h_lo, h_hi, hdiv)
+                        run = run + 1 if ok else 0
+                        runs[yy, xx] = run
+                    band_end[yy] = b
+                run = runs[yy, hi]
+                if run < hi - lo + 1:
+                    # Not white at hi - run: no column whose element row covers it.
+                    nxt = hi - run + hw + 1
+                    break
+            if nxt == x:
+                out[y] = x
+                break
+            x = nxt
+    return out
+
+
+@numba.njit(**_JIT)
+def target_rows(rgb, dlo, dhi, check_h, h_lo, h_hi, hdiv, half_widths, labels, target, y0, x0, sy,
+                sx):  # pragma: no cover - compiled
+    """The first and last column ((h,) int64 each; w and -1 in a row without any) in each row of the box
+    ``rgb`` ((h, w, 3) uint8 RGB: the frame's pixels from row y0, column x0 on) of the target's white:
+    the HSV test (see ``white_mask``) opened by the structuring element ``half_widths`` ((2r + 1,) int64
+    half-width of its run of ones per row, -1 for an empty row; as ``cv2.morphologyEx(MORPH_OPEN)`` on the
+    box: outside the box counts as white for the erosion, as nothing for the dilation), where only the
+    eroded pixels whose coarse pixel has the label ``target`` are dilated. Frame pixel (Y, X) lies in
+    coarse pixel (int(Y / sy), int(X / sx)) of the (hs, ws) int32 ``labels`` (clipped into it).
+
+    The eroded pixels are searched from the ends of the target's coarse cells in each row inwards
+    (``_first_eroded``), so that the HSV test covers a band along the outline only."""
+    h, w = rgb.shape[0], rgb.shape[1]
+    hs, ws = labels.shape
+    r = (half_widths.shape[0] - 1) // 2
+    ys = np.empty(h, dtype=np.int64)
+    for y in range(h):
+        ys[y] = min(np.int64((y0 + y) / sy), hs - 1)
+    xs = np.empty(w, dtype=np.int64)
+    for x in range(w):
+        xs[x] = min(np.int64((x0 + x) / sx), ws - 1)
+    # The target's first and last coarse column in each coarse row the box covers, then as box columns.
+    cell_first = np.full(hs, ws, dtype=np.int64)
+    cell_last = np.full(hs, -1, dtype=np.int64)
+    for i in range(ys[0], ys[h - 1] + 1):
+        for j in range(ws):
+            if labels[i, j] == target:
+                cell_first[i] = min(cell_first[i], j)
+                cell_last[i] = j
+    start = np.full(h, w, dtype=np.int64)
+    stop = np.full(h, -1, dtype=np.int64)
+    for y in range(h):
+        i = ys[y]
+        if cell_last[i] < 0:
+            continue
+        x = 0
+        while x < w and xs[x] < cell_first[i]:
+            x += 1
+        start[y] = x
+        x = w - 1
+        while x >= 0 and xs[x] > cell_last[i]:
+            x -= 1
+        stop[y] = x
+    left = _first_eroded(rgb, xs, ys, labels, target, start, stop, half_widths, dlo, dhi, check_h, h_lo,
+                         h_hi, hdiv)
+    # The last ones: the first in the box mirrored left to right, found at the latest at the first one.
+    m_start = np.full(h, w, dtype=np.int64)
+    m_stop = np.full(h, -1, dtype=np.int64)
+    for y in range(h):
+        if left[y] >= 0:
+            m_start[y], m_stop[y] = w - 1 - stop[y], w - 1 - left[y]
+    m_right = _first_eroded(rgb[:, ::-1], xs[::-1], ys, labels, target, m_start, m_stop, half_widths, dlo,
+                            dhi, check_h, h_lo, h_hi, hdiv)
+    # The dilation of those: a row's ends are the nearest eroded ends in the element's rows around it.
+    first = np.full(h, w, dtype=np.int64)
+    last = np.full(h, -1, dtype=np.int64)
+    for y in range(h):
+        for dy in range(-r, r + 1):
+            hw = half_widths[dy + r]
+            yy = y + dy
+            if hw < 0 or yy < 0 or yy >= h or left[yy] < 0:
+                continue
+            first[y] = min(first[y], max(left[yy] - hw, 0))
+            last[y] = max(last[y], min(w - 1 - m_right[yy] + hw, w - 1))
+    return first, last
+
+
+@numba.njit(**_JIT)
+def rows_hull(first, last):  # pragma: no cover - compiled
+    """(K, 2) int32 corners (x, y) of the convex hull of the points (first[y], y) and (last[y], y) of the
+    rows y with first[y] <= last[y] ((h,) int64 each): Andrew's monotone chain over the points in (y, x)
+    order, points on a hull edge dropped (as ``cv2.convexHull``); one point for a single point, two for
+    points on a line, none for no row."""
+    h = first.shape[0]
+    n = 0
+    for y in range(h):
+        if first[y] <= last[y]:
+            n += 1 if first[y] == last[y] else 2
+    px = np.empty(n, dtype=np.int64)
+    py = np.empty(n, dtype=np.int64)
+    k = 0
+    for y in range(h):
+        if first[y] <= last[y]:
+            px[k], py[k] = first[y], y
+            k += 1
+            if last[y] > first[y]:
+                px[k], py[k] = last[y], y
+                k += 1
+    if n <= 1:
+        out = np.empty((n, 2), dtype=np.int32)
+        for i in range(n):
+            out[i, 0], out[i, 1] = px[i], py[i]
+        return out
+    chain = np.empty(2 * n, dtype=np.int64)
+    m = 0
+    # The lower chain forwards, then the upper one backwards; a turn that is not strict drops the middle.
+    for sweep in range(2):
+        start = m
+        for j in range(n):
+            i = j if sweep == 0 else n - 1 - j
+            while m >= start + 2:
+                a, b = chain[m - 2], chain[m - 1]
+                cross = (px[b] - px[a]) * (py[i] - py[a]) - (py[b] - py[a]) * (px[i] - px[a])
+                if cross > 0:
+                    break
+                m -= 1
+            chain[m] = i
+            m += 1
+        m -= 1  # each chain's last point is the other's first
+    out = np.empty((m, 2), dtype=np.int32)
+    for i in range(m):
+        out[i, 0], out[i, 1] = px[chain[i]], py[chain[i]]
     return out
 
 
@@ -833,6 +1094,13 @@ def warm_up() -> float:
     dlo, dhi, _ = white_tables((0, 0, 0), (179, 255, 255))
     for view in (rgb, rgb[::2, ::2]):
         white_mask(view, dlo, dhi, True, 0, 179, HSV_HDIV)
+    # Detection: the target's box is a view into the frame, or a contiguous one (the whole frame, a copy).
+    labels = np.ones((2, 2), np.int32)
+    coarse_target(labels, 2, np.zeros((2, 2), np.uint8), 2.0, 2.0, 4, 4, 1.0, True)
+    for view in (rgb, rgb[1:, 1:]):
+        first, last = target_rows(view, dlo, dhi, True, 0, 179, HSV_HDIV, np.zeros(1, np.int64), labels, 1, 0, 0,
+                                  2.0, 2.0)
+        rows_hull(first, last)
     # The box's depth is a view into the frame; a box as wide as the frame is a contiguous one.
     depths = (np.ones((4, 8), np.uint16)[:, 2:6], np.ones((4, 4), np.uint16))
     valid = np.ones((4, 4), bool)
