@@ -233,3 +233,20 @@ def test_rows_hull_equals_opencv_convex_hull() -> None:
         cv2.fillConvexPoly(fill_got, got, 1)
         cv2.fillConvexPoly(fill_want, want, 1)
         assert int(np.count_nonzero(fill_got != fill_want)) == 0
+
+
+def test_warm_up_prepares_every_detection_kernel() -> None:
+    """After ``warm_up`` no frame compiles a detection kernel: boxes inside the frame and as large as it,
+    read-only frames, both targets, no opening."""
+    kernels.warm_up()
+    ks = (kernels.coarse_target, kernels.target_rows, kernels.rows_hull, kernels.white_mask,
+          kernels.eroded_convex_aoi)
+    before = {k: len(k.signatures) for k in ks}
+    for spec in (_SCENES[2], _SCENES[7], SceneSpec(width=160, height=120, camera_height_m=0.25, seed=1)):
+        frame = render(spec).frame
+        for writeable in (True, False):
+            frame.color_rgb.setflags(write=writeable)
+            frame.depth.setflags(write=writeable)
+            for cfg in (DetectionConfig(), DetectionConfig(target="center", morph_kernel_px=0)):
+                detect_object(frame.color_rgb, frame.depth, cfg)
+    assert {k: len(k.signatures) for k in ks} == before
