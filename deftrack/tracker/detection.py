@@ -112,11 +112,11 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     x1, y1 = min(W, int((x + w) * sx) + pad), min(H, int((y + h) * sy) + pad)
     # The white test opened at full resolution in the target's box, from each row's ends inwards only as far
     # as the target's outline (the hull needs each row's first and last pixel, nothing inside). Other
-    # objects' white parts in the box are told apart by the coarse labels of the eroded pixels: coarse
-    # components are at least five coarse pixels apart and each one's cells reach two past its white ones,
-    # so an eroded pixel lies in its own object's cells unless it is a sliver reaching three or more coarse
-    # pixels past every coarse sample of its object. No closing here: the convex hull fills whatever
-    # closing would.
+    # objects' white parts in the box are told apart by the coarse labels of the eroded pixels: the white
+    # coarse pixels of two components are at least six coarse pixels apart and each component's cells reach
+    # two past its white ones, so an eroded pixel falls outside its own object's cells only where it lies
+    # three or more coarse pixels from every white coarse pixel of that object (a sliver the coarse view
+    # misses). No closing here: the convex hull fills whatever closing would.
     dlo, dhi, check_h = kernels.white_tables(tuple(cfg.hsv_low), tuple(cfg.hsv_high))
     first, last = kernels.target_rows(kernels.writable(color_rgb[y0:y1, x0:x1]), dlo, dhi, check_h,
                                       cfg.hsv_low[0], cfg.hsv_high[0], kernels.HSV_HDIV,
