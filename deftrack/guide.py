@@ -11,6 +11,7 @@ wrong calibration, a wrong frame) is refused at once and the expensive checks ar
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import datetime as _dt
 import logging
@@ -355,6 +356,47 @@ def plan_and_check(run: GuideRun, config: Config, q_current: np.ndarray, T_flang
     return not failed
 
 
+def controller_reported(robot) -> dict:
+    """The controller's ``version``, ``serial`` and ``controller_model`` as the connected ``robot`` reports
+    them (those it reports; empty for a backend that reports none), for the run record."""
+    info = getattr(robot, "info", None)
+    if not callable(info):
+        return {}
+    reported = dict(info() or {})
+    return {k: reported[k] for k in ("version", "serial", "controller_model") if reported.get(k) is not None}
+
+
+def plan_for_frame(run: GuideRun, config: Config, calib, robot, T_flange_tcp: np.ndarray,
+                   T_base_flange_capture: np.ndarray | None = None, replay=None) -> bool:
+    """Everything between the tracked frame in memory (``run.result``, ``run.frame_data``) and the first
+    motion command that needs the frame: the joints and TCP now from the connected ``robot``, the camera
+    pose (:func:`resolve_camera_pose`), the line in the base frame (:func:`line_in_base`) and
+    :func:`plan_and_check`, with the frame, camera and plan logged into ``replay`` when given.
+
+    Returns whether the plan passed every check; with nothing found in the frame the outcome is
+    ``nothing_found`` and nothing is planned. ``deftrack.bench.guide`` times this same function.
+    """
+    f, result = run.frame_data, run.result
+    q_current = robot.get_joints()
+    run.T_base_camera = resolve_camera_pose(calib, robot.get_tcp_pose(), T_flange_tcp, T_base_flange_capture)
+    if replay is not None:
+        replay.log_camera(f.intrinsics, run.T_base_camera)
+        replay.log_frame(f, result)
+    if not result.found:
+        run.outcome, run.message = Outcome.NOTHING_FOUND, (
+            f"no deformation found in frame {run.frame}"
+            + (f" ({result.reason})" if result.reason else "")
+            + "; nothing moves"
+        )
+        return False
+    run.path_base_m, run.normals_base = line_in_base(result, run.T_base_camera)
+    passed = plan_and_check(run, config, q_current, T_flange_tcp,
+                            T_flange_camera=calib.T if calib.setup == "eye_in_hand" else None)
+    if replay is not None:
+        replay.log_plan(run.trajectory.poses, run.path_base_m, run.checks)
+    return passed
+
+
 _KINEMATICS: dict[tuple[str, bytes], URKinematics] = {}
 
 
@@ -592,10 +634,13 @@ def run_guide(
     Returns the run (also written as a run record); raises :class:`DeftrackError` for bad input.
 
     Timings in the record: ``cell_model_ms`` (the cell's collision model, built before the frame: see
-    :func:`prepare_cell`), ``track_ms`` (the chosen frame), ``connect_ms``, ``plan_ms``, ``checks_ms``,
-    ``motion_ms`` and ``frame_to_first_command_ms``: from the frame in memory (its tracking included,
-    reading the recording not) to the first motion command, the operator's confirmation
-    (``confirm_wait_ms``) and the preview drawn for it (``preview_ms``) left out.
+    :func:`prepare_cell`), ``backend_ms`` (the robot backend built before the frame: the object and its
+    kinematics, and for the simulator, whose connect holds no arm, the connect too), ``track_ms`` (the
+    chosen frame), ``connect_ms`` (after the frame: a controller's link and its arm lock; next to nothing
+    for the simulator, connected already), ``plan_ms``, ``checks_ms``, ``motion_ms`` and
+    ``frame_to_first_command_ms``: from the frame in memory (its tracking included, reading the recording
+    not) to the first motion command (:func:`plan_for_frame` and the connect after the frame), the
+    operator's confirmation (``confirm_wait_ms``) and the preview drawn for it (``preview_ms``) left out.
     """
 
     hooks = hooks or GuideHooks()
@@ -628,37 +673,26 @@ def run_guide(
         t_cell = time.perf_counter()
         prepare_cell(config, calib, T_flange_tcp)
         run.timings_ms["cell_model_ms"] = (time.perf_counter() - t_cell) * 1e3
-        f, result, run.source = select_frame(source_spec, config, frame, reader)
-        t_frame = time.perf_counter()
-        run.frame, run.stamp_s, run.result, run.frame_data = f.index, f.stamp_s, result, f
-        run.timings_ms["track_ms"] = result.timings_ms.get("total", float("nan"))
+        # What does not need the frame is built before it: the backend object and its kinematics, and for a
+        # backend whose connect holds no arm (the simulator) the whole connect. A controller's link and its
+        # arm lock are taken after the frame, as before: the arm is owned only once there is a frame to plan.
+        t_backend = time.perf_counter()
         robot = factory(config.robot, robot_backend, host)
-        with robot:
+        with contextlib.ExitStack() as connected:
+            if not robot.connect_holds_arm:
+                connected.enter_context(robot)
+                run.controller = controller_reported(robot)
+            run.timings_ms["backend_ms"] = (time.perf_counter() - t_backend) * 1e3
+            f, result, run.source = select_frame(source_spec, config, frame, reader)
+            t_frame = time.perf_counter()
+            run.frame, run.stamp_s, run.result, run.frame_data = f.index, f.stamp_s, result, f
+            run.timings_ms["track_ms"] = result.timings_ms.get("total", float("nan"))
+            if robot.connect_holds_arm:
+                connected.enter_context(robot)
+                run.controller = controller_reported(robot)
             run.timings_ms["connect_ms"] = (time.perf_counter() - t_frame) * 1e3
-            info = getattr(robot, "info", None)
-            if callable(info):  # the controller's version/serial, where the backend reports them
-                reported = dict(info() or {})
-                run.controller = {k: reported[k] for k in ("version", "serial", "controller_model")
-                                  if reported.get(k) is not None}
-            q_current = robot.get_joints()
-            run.T_base_camera = resolve_camera_pose(calib, robot.get_tcp_pose(), T_flange_tcp,
-                                                    T_base_flange_capture)
-            if hooks.replay is not None:
-                hooks.replay.log_camera(f.intrinsics, run.T_base_camera)
-                hooks.replay.log_frame(f, result)
-            if not result.found:
-                run.outcome, run.message = Outcome.NOTHING_FOUND, (
-                    f"no deformation found in frame {run.frame}"
-                    + (f" ({result.reason})" if result.reason else "")
-                    + "; nothing moves"
-                )
-                return run
-            run.path_base_m, run.normals_base = line_in_base(result, run.T_base_camera)
-            passed = plan_and_check(run, config, q_current, T_flange_tcp,
-                                    T_flange_camera=calib.T if calib.setup == "eye_in_hand" else None)
-            if hooks.replay is not None:
-                hooks.replay.log_plan(run.trajectory.poses, run.path_base_m, run.checks)
-            if not passed:
+            passed = plan_for_frame(run, config, calib, robot, T_flange_tcp, T_base_flange_capture, hooks.replay)
+            if not passed:  # nothing found, or a check failed
                 return run
             if not execute:
                 run.outcome, run.ok = Outcome.DRY_RUN, True

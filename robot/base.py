@@ -70,6 +70,11 @@ class PathSegment:
 class Robot(abc.ABC):
     """A UR arm or its simulation. Use as a context manager: a crash still disconnects."""
 
+    #: Whether :meth:`connect` takes hold of an arm (a controller link, the arm's lock): a caller connects
+    #: only once it is about to use the arm. False (the simulator): connecting touches nothing outside the
+    #: process and may be done ahead of time.
+    connect_holds_arm: bool = True
+
     @abc.abstractmethod
     def connect(self) -> None: ...
 

@@ -94,6 +94,9 @@ class _Motion:
 class SimRobot(Robot):
     """Kinematic simulation of the configured UR model, starting at ``config.sim_start_joints``."""
 
+    #: Connecting sets a flag: nothing outside the process is held (the kinematics are built in __init__).
+    connect_holds_arm = False
+
     def __init__(self, config: RobotConfig, real_time: bool = False) -> None:
         self.config = config
         self.real_time = real_time
