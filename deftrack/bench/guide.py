@@ -2,12 +2,18 @@
 
     python -m deftrack.bench.guide --repeats 7
 
-For a rendered 640x480 and 1280x720 frame already in memory (the camera's latency is not ours), times
-every stage of ``deftrack-guide`` with the default config (joint approach, linear cut and retreat, joint
-return home): tracking, the line into the base frame, the trajectory, the safety checks (the reach walk,
-i.e. the IK of every sample, and the collision check of the arm and the tool against the table, the
-eye-to-hand camera at its calibrated pose, the tracked object's box and the arm itself along every
-move), the moves to send, up to the moment the first motion command is handed to the robot backend.
+Times what ``deftrack-guide`` times in its run records (``timings_ms.frame_to_first_command_ms``), with the
+guide's own code and the default config (joint approach, linear cut and retreat, joint return home): the
+cell's collision model is built before the frame (:func:`deftrack.guide.prepare_cell`) and so is the
+simulated robot, connected; then from the frame in memory, its tracking (the tracker's own total, as the
+record has it) and :func:`deftrack.guide.plan_for_frame`, everything the guide runs between the frame and
+the first command: the robot's joints and TCP, the camera pose, the line into the base frame, the
+trajectory, the plausibility checks, the top-face check, the safety checks (the reach walk, i.e. the IK of
+every sample, and the collision check of the arm and the tool against the table, the eye-to-hand camera at
+its calibrated pose, the tracked object's box and the arm itself along every move) and the moves to send.
+Three scenes: a rendered 640x480 and 1280x720 frame, and the bundled demo's last frame
+(:func:`deftrack.make_demo.demo_spec`, tracked after the demo's earlier frames as ``deftrack-guide demo``
+tracks it, with the demo cell's calibration: the renderer's camera pose).
 Then how far the batched IK of the checks is from an independent per-pose solve (Pinocchio's damped least
 squares) and how well its joints reproduce the poses by Pinocchio's FK, and the simulated robot's speed
 relative to real time (from :mod:`robot.bench`). Medians over the repeats; first, the one-off time of
@@ -23,65 +29,82 @@ import time
 import cv2
 import numpy as np
 
+from calibration.calib_file import HandEyeCalibration
 from deftrack.config import Config
-from deftrack.guide import kinematics, line_in_base, object_box_base
-from deftrack.synthetic.scene import SceneSpec, render
+from deftrack.core.frames import RGBDFrame
+from deftrack.guide import GuideRun, plan_for_frame, prepare_cell
+from deftrack.make_demo import DEMO_ABSENT_FRAMES, DEMO_FRAMES, DEMO_PRESS_FRAMES, demo_spec
+from deftrack.synthetic.scene import SceneSpec, press_sequence, render
 from deftrack.tracker.tracker import Tracker
 from robot import ik_kernels
 from robot.bench import bench_sim
 from robot.kinematics import URKinematics
 from robot.motion import sample_line
-from robot.plan import executable_moves
-from robot.safety import check_trajectory
 from robot.sim import SimRobot
 from robot.trajectory import build_trajectory
 
-STAGES = ("track", "to_base", "trajectory", "reach_walk", "collision", "checks", "plan", "total")
+#: Printed per scene (ms): ``track`` the tracker's total; ``robot+base`` the joints, TCP, camera pose and
+#: the line into the base frame; ``trajectory``, ``checks`` (all of them: plausibility, top face, and the
+#: physics with ``reach_walk`` and ``collision`` in it), ``moves``; ``frame_to_first_command`` as the run
+#: record computes it; ``wall`` the same span by the clock around the tracker call as well.
+STAGES = ("track", "robot+base", "trajectory", "reach_walk", "collision", "checks", "moves",
+          "frame_to_first_command", "w/o track", "wall", "cpu")
 
 
-def bench_latency(width: int, height: int, repeats: int) -> dict[str, float]:
-    """Median ms per stage from a frame in memory to the moment the moves are handed to the backend."""
+def bench_scene(frames: list[RGBDFrame], T_base_camera: np.ndarray, repeats: int) -> dict[str, float]:
+    """Median ms per stage from the last of ``frames`` in memory (the earlier ones tracked first, untimed,
+    as the guide tracks a recording up to its chosen frame) to the moment the moves are handed to the
+    backend, through the guide's own :func:`deftrack.guide.plan_for_frame`, in an eye-to-hand cell with
+    the camera at ``T_base_camera`` (4, 4)."""
     cfg = Config()
-    r = render(SceneSpec(width=width, height=height, groove="line", groove_angle_deg=15.0, groove_depth_m=0.01))
+    calib = HandEyeCalibration("eye_to_hand", np.asarray(T_base_camera, dtype=float), {"method": "ground truth"})
+    T_flange_tcp = cfg.robot.T_flange_tcp
+    prepare_cell(cfg, calib, T_flange_tcp)
     stages: dict[str, list[float]] = {k: [] for k in STAGES}
-    stages["w/o track"] = []
-    stages["cpu total"] = []
-    T_base_camera = r.truth.T_base_camera
     for _ in range(repeats):
-        robot = SimRobot(cfg.robot)
-        robot.connect()
-        q_now = robot.get_joints()
-        c0 = time.process_time()
-        t0 = time.perf_counter()
-        result = Tracker(cfg.detection, cfg.tracker).track(r.frame)
-        t1 = time.perf_counter()
-        path_base_m, normals_base = line_in_base(result, T_base_camera)
-        t2 = time.perf_counter()
-        traj = build_trajectory(path_base_m, normals_base, cfg.trajectory)
-        t3 = time.perf_counter()
-        kin = kinematics(cfg.robot.model, cfg.robot.T_flange_tcp)
-        box = object_box_base(result, T_base_camera, path_base_m, cfg.safety.table_z_m)
-        report = check_trajectory(traj, kin, cfg.safety, cfg.trajectory, q_now, T_base_camera=T_base_camera,
-                                  object_box_m=box)
-        t4 = time.perf_counter()
-        if not report.ok:
-            raise RuntimeError(f"benchmark trajectory failed its checks:\n{report.to_text()}")
-        moves = executable_moves(traj, report, cfg.trajectory, kin)
-        t5 = time.perf_counter()
-        # The process's own CPU time over the same span: what other processes on the machine do not inflate.
-        stages["cpu total"].append((time.process_time() - c0) * 1e3)
-        stages["track"].append((t1 - t0) * 1e3)
-        stages["to_base"].append((t2 - t1) * 1e3)
-        stages["trajectory"].append((t3 - t2) * 1e3)
-        stages["reach_walk"].append(report.timings_ms["reach_walk"])
-        stages["collision"].append(report.timings_ms["collision"])
-        stages["checks"].append((t4 - t3) * 1e3)
-        stages["plan"].append((t5 - t4) * 1e3)
-        stages["total"].append((t5 - t0) * 1e3)
-        stages["w/o track"].append((t5 - t1) * 1e3)
-        del moves
-        robot.disconnect()
+        tracker = Tracker(cfg.detection, cfg.tracker)
+        for f in frames[:-1]:
+            tracker.track(f)
+        robot = SimRobot(cfg.robot)  # built and connected before the frame, as the guide does
+        with robot:
+            run = GuideRun(source="bench", task=cfg.trajectory.task)
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            result = tracker.track(frames[-1])
+            t_frame = time.perf_counter()
+            run.frame, run.result, run.frame_data = frames[-1].index, result, frames[-1]
+            passed = plan_for_frame(run, cfg, calib, robot, T_flange_tcp)
+            t_end = time.perf_counter()
+            # The process's own CPU time over the same span: what other processes on the machine do not inflate.
+            cpu_ms = (time.process_time() - c0) * 1e3
+        if not passed:
+            raise RuntimeError(f"benchmark trajectory failed its checks: {run.message}")
+        t = run.timings_ms
+        after_ms = (t_end - t_frame) * 1e3
+        stages["track"].append(result.timings_ms["total"])
+        stages["trajectory"].append(t["plan_ms"])
+        stages["reach_walk"].append(t["reach_walk_ms"])
+        stages["collision"].append(t["collision_ms"])
+        stages["checks"].append(t["checks_ms"])
+        stages["moves"].append(t["moves_ms"])
+        stages["robot+base"].append(after_ms - t["plan_ms"] - t["checks_ms"] - t["moves_ms"])
+        stages["frame_to_first_command"].append(result.timings_ms["total"] + after_ms)
+        stages["w/o track"].append(after_ms)
+        stages["wall"].append((t_end - t0) * 1e3)
+        stages["cpu"].append(cpu_ms)
     return {k: statistics.median(v) for k, v in stages.items()}
+
+
+def bench_scenes() -> list[tuple[str, list[RGBDFrame], np.ndarray]]:
+    """(name, frames, T_base_camera) of the scenes timed: two single rendered frames and the demo's
+    press sequence (its last frame timed)."""
+    scenes = []
+    for w, h in ((640, 480), (1280, 720)):
+        r = render(SceneSpec(width=w, height=h, groove="line", groove_angle_deg=15.0, groove_depth_m=0.01))
+        scenes.append((f"{w}x{h}", [r.frame], r.truth.T_base_camera))
+    demo = list(press_sequence(demo_spec(), DEMO_FRAMES, DEMO_ABSENT_FRAMES, DEMO_PRESS_FRAMES))
+    scenes.append(("demo", [r.frame for r in demo], demo[-1].truth.T_base_camera))
+    return scenes
 
 
 def batched_ik_difference(repeats: int) -> dict[str, float]:
@@ -127,20 +150,22 @@ def main(argv: list[str] | None = None) -> int:
     ik_kernels.warm_up()
     print(f"compiled kinematics kernels loaded in {(time.perf_counter() - t0) * 1e3:.0f} ms (once per process, "
           "before the first frame)")
-    print("frame -> first robot command (ms, median of", args.repeats, "runs, one thread for OpenCV)")
-    print(f"{'frame':>10} {'track':>8} {'to base':>8} {'traject.':>9} {'IK walk':>8} {'collis.':>8} {'checks':>7} "
-          f"{'moves':>6} {'total':>8} {'w/o track':>9}")
+    print("frame in memory -> first robot command (ms, median of", args.repeats, "runs, one thread for OpenCV), "
+          "through deftrack.guide.plan_for_frame as deftrack-guide runs it")
+    print(f"{'scene':>9} {'track':>7} {'robot+base':>10} {'traject.':>8} {'IK walk':>7} {'collis.':>7} "
+          f"{'checks':>7} {'moves':>6} {'f->cmd':>7} {'w/o track':>9} {'wall':>7}")
     cpu_totals = []
-    for w, h in ((640, 480), (1280, 720)):
-        s = bench_latency(w, h, args.repeats)
-        cpu_totals.append((f"{w}x{h}", s["cpu total"]))
-        print(f"{w}x{h:<6} {s['track']:8.2f} {s['to_base']:8.3f} {s['trajectory']:9.2f} {s['reach_walk']:8.2f} "
-              f"{s['collision']:8.2f} {s['checks']:7.2f} {s['plan']:6.2f} {s['total']:8.2f} "
-              f"{s['w/o track']:9.2f}")
-    print("(checks: every safety check with the reach walk and the collision check in it; moves: the checked "
-          "moves to send)")
+    for name, frames, T_base_camera in bench_scenes():
+        s = bench_scene(frames, T_base_camera, args.repeats)
+        cpu_totals.append((name, s["cpu"]))
+        print(f"{name:>9} {s['track']:7.2f} {s['robot+base']:10.3f} {s['trajectory']:8.2f} {s['reach_walk']:7.2f} "
+              f"{s['collision']:7.2f} {s['checks']:7.2f} {s['moves']:6.2f} {s['frame_to_first_command']:7.2f} "
+              f"{s['w/o track']:9.2f} {s['wall']:7.2f}")
+    print("(f->cmd: frame_to_first_command_ms as the run record computes it, the tracker's own total plus "
+          "plan_for_frame; checks: plausibility, top face and the safety checks with the reach walk and the "
+          "collision check in them; demo: the last frame of deftrack-guide demo's recording, rendered)")
     print("by the process's own CPU time, frame -> first robot command: "
-          + ", ".join(f"{size} {ms:.2f} ms" for size, ms in cpu_totals))
+          + ", ".join(f"{name} {ms:.2f} ms" for name, ms in cpu_totals))
     ik = batched_ik_difference(max(3, args.repeats // 2))
     print(f"batched IK over {ik['samples']} samples: {ik['batch_ms']:.1f} ms; against Pinocchio's damped least "
           f"squares per pose ({ik['per_pose_ms']:.0f} ms): largest joint difference {ik['max_diff_rad']:.1e} rad; "
