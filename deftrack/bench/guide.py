@@ -46,7 +46,8 @@ from robot.trajectory import build_trajectory
 #: Printed per scene (ms): ``track`` the tracker's total; ``robot+base`` the joints, TCP, camera pose and
 #: the line into the base frame; ``trajectory``, ``checks`` (all of them: plausibility, top face, and the
 #: physics with ``reach_walk`` and ``collision`` in it), ``moves``; ``frame_to_first_command`` as the run
-#: record computes it; ``wall`` the same span by the clock around the tracker call as well.
+#: record computes it (the tracker's own total plus the rest by the clock); ``wall`` the same span by the
+#: clock around the whole tracker call.
 STAGES = ("track", "robot+base", "trajectory", "reach_walk", "collision", "checks", "moves",
           "frame_to_first_command", "w/o track", "wall", "cpu")
 
@@ -152,20 +153,23 @@ def main(argv: list[str] | None = None) -> int:
           "before the first frame)")
     print("frame in memory -> first robot command (ms, median of", args.repeats, "runs, one thread for OpenCV), "
           "through deftrack.guide.plan_for_frame as deftrack-guide runs it")
-    print(f"{'scene':>9} {'track':>7} {'robot+base':>10} {'traject.':>8} {'IK walk':>7} {'collis.':>7} "
-          f"{'checks':>7} {'moves':>6} {'f->cmd':>7} {'w/o track':>9} {'wall':>7}")
-    cpu_totals = []
+    print(f"{'scene':<9} {'track':>7} {'robot+base':>10} {'traject.':>8} {'IK walk':>7} {'collis.':>7} "
+          f"{'checks':>7} {'moves':>6} {'f->cmd':>7} {'w/o track':>9}")
+    cpu_totals, wall_totals = [], []
     for name, frames, T_base_camera in bench_scenes():
         s = bench_scene(frames, T_base_camera, args.repeats)
         cpu_totals.append((name, s["cpu"]))
-        print(f"{name:>9} {s['track']:7.2f} {s['robot+base']:10.3f} {s['trajectory']:8.2f} {s['reach_walk']:7.2f} "
+        wall_totals.append((name, s["wall"]))
+        print(f"{name:<9} {s['track']:7.2f} {s['robot+base']:10.3f} {s['trajectory']:8.2f} {s['reach_walk']:7.2f} "
               f"{s['collision']:7.2f} {s['checks']:7.2f} {s['moves']:6.2f} {s['frame_to_first_command']:7.2f} "
-              f"{s['w/o track']:9.2f} {s['wall']:7.2f}")
+              f"{s['w/o track']:9.2f}")
     print("(f->cmd: frame_to_first_command_ms as the run record computes it, the tracker's own total plus "
           "plan_for_frame; checks: plausibility, top face and the safety checks with the reach walk and the "
           "collision check in them; demo: the last frame of deftrack-guide demo's recording, rendered)")
     print("by the process's own CPU time, frame -> first robot command: "
           + ", ".join(f"{name} {ms:.2f} ms" for name, ms in cpu_totals))
+    print("by the clock around the whole tracker call, frame -> first robot command: "
+          + ", ".join(f"{name} {ms:.2f} ms" for name, ms in wall_totals))
     ik = batched_ik_difference(max(3, args.repeats // 2))
     print(f"batched IK over {ik['samples']} samples: {ik['batch_ms']:.1f} ms; against Pinocchio's damped least "
           f"squares per pose ({ik['per_pose_ms']:.0f} ms): largest joint difference {ik['max_diff_rad']:.1e} rad; "
