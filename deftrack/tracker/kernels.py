@@ -1286,11 +1286,7 @@ def line_on_face(defo, ui, vi, rays, R, origin, coef, steps, poly, inward, grow,
     if not seen:
         d_line[:] = fallback_m
     bottom = surface_intersect(rays, d_line, R, origin, coef, steps)
-    pqh = np.empty((3, n))
-    for i in range(n):
-        x, y, z = bottom[i, 0] - origin[0], bottom[i, 1] - origin[1], bottom[i, 2] - origin[2]
-        for j in range(3):
-            pqh[j, i] = x * R[0, j] + y * R[1, j] + z * R[2, j]
+    pqh = frame_coords(np.ascontiguousarray(bottom.T), R, origin)
     pts = surface_points(pqh[0], pqh[1], R, origin, coef)
     inside = inside_polygon_m(pts, R, origin, poly, inward, grow)
     ok = np.empty(n, dtype=np.bool_)
@@ -1320,10 +1316,7 @@ def line_on_face(defo, ui, vi, rays, R, origin, coef, steps, poly, inward, grow,
         if j - i > b - a:
             a, b = i, j
         i = j
-    for i in range(n):
-        x, y, z = pts[i, 0] - origin[0], pts[i, 1] - origin[1], pts[i, 2] - origin[2]
-        for j in range(3):
-            pqh[j, i] = x * R[0, j] + y * R[1, j] + z * R[2, j]
+    pqh = frame_coords(np.ascontiguousarray(pts.T), R, origin)
     normals = surface_normals(pqh[0], pqh[1], R, coef)
     return d_raw, d_line, pts, ok, a, b, normals
 
