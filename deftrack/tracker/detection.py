@@ -34,11 +34,13 @@ class Detection:
     bbox_px   : (x, y, w, h) AOI bounding box in full-resolution colour pixels.
     aoi_mask  : (h, w) bool, the AOI inside ``bbox_px``: object pixels with valid depth.
     depth     : (h, w) uint16 raw depth inside ``bbox_px`` (a C-contiguous copy).
+    n_aoi_px  : the number of AOI pixels (True in ``aoi_mask``).
     """
 
     bbox_px: tuple[int, int, int, int]
     aoi_mask: np.ndarray
     depth: np.ndarray
+    n_aoi_px: int
 
     @property
     def origin_px(self) -> tuple[int, int]:
@@ -130,13 +132,13 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     filled = np.zeros((bh, bw), np.uint8)
     cv2.fillConvexPoly(filled, hull - np.array([bx, by], np.int32), 1)
     X0, Y0 = x0 + bx, y0 + by
-    # A contiguous copy of the box's depth (a few hundred kB): the kernels that read it per pixel run
-    # several times faster on contiguous rows than on a view into the frame, and it is writable also when
-    # the frame is not.
-    d = np.ascontiguousarray(depth[Y0:Y0 + bh, X0:X0 + bw])
     # The hull's fill eroded by an ellipse of 2 edge_erode_px + 1 (as cv2.erode with a zero border), where
-    # there is depth: one interval per row of the convex fill.
-    aoi = kernels.eroded_convex_aoi(filled, _half_widths(2 * cfg.edge_erode_px + 1), d)
-    if int(np.count_nonzero(aoi)) < 3:
+    # there is depth: one interval per row of the convex fill; and in the same pass a contiguous copy of the
+    # box's depth (a few hundred kB): the kernels that read it per pixel run several times faster on
+    # contiguous rows than on a view into the frame, and it is writable also when the frame is not.
+    aoi, d = kernels.eroded_convex_aoi(filled, _half_widths(2 * cfg.edge_erode_px + 1), np.ascontiguousarray(depth),
+                                       int(Y0), int(X0))
+    n_aoi = int(np.count_nonzero(aoi))
+    if n_aoi < 3:
         return "the white object has no valid depth"
-    return Detection((int(X0), int(Y0), int(bw), int(bh)), aoi, d)
+    return Detection((int(X0), int(Y0), int(bw), int(bh)), aoi, d, n_aoi)

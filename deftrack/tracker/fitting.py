@@ -114,9 +114,9 @@ def extend_along(model: LineModel, defo: np.ndarray, origin_px: tuple[int, int],
     new_lo, new_hi = kernels.run_around(ok, lo, hi)
     if new_lo >= lo and new_hi <= hi:
         return model
-    ext = np.r_[np.arange(new_lo, lo), np.arange(hi + 1, new_hi + 1)]
-    t_fit = np.r_[model.t, t_all[ext]]
-    s_fit = np.r_[model.s, s_meas[ext]]
+    # (np.concatenate: np.r_'s own overhead is several times the work on these few points.)
+    t_fit = np.concatenate((model.t, t_all[new_lo:lo], t_all[hi + 1:new_hi + 1]))
+    s_fit = np.concatenate((model.s, s_meas[new_lo:lo], s_meas[hi + 1:new_hi + 1]))
     if isinstance(model.curve, Poly):
         curve = Poly(t_fit, s_fit, max(1, model.degree))
     else:
@@ -221,8 +221,9 @@ def ransac_rounds_needed(inlier_fraction: float, sample_size: int, confidence: f
 
 def _ransac_line(t: np.ndarray, s: np.ndarray, iterations: int, thr: float,
                  rng: np.random.Generator) -> np.ndarray | None:
-    """Inlier mask of the best line ``s = a t + b``: adaptive RANSAC (at most ``iterations`` pairs, in
-    chunks, stopping once the best line's support makes a better one unlikely), then least squares."""
+    """Inlier mask of the best line ``s = a t + b`` through a pair of the points: adaptive RANSAC (at most
+    ``iterations`` pairs, in chunks, stopping once the best line's support makes a better one unlikely);
+    None when no pair spans a line. (``kernels.curve_fits`` refits it by least squares.)"""
     n = t.size
     best_score, best_res = -np.inf, None
     done, needed = 0, float(iterations)
@@ -238,24 +239,7 @@ def _ransac_line(t: np.ndarray, s: np.ndarray, iterations: int, thr: float,
         if score > best_score:
             best_score, best_res = float(score), res
             needed = ransac_rounds_needed(float(np.count_nonzero(best_res < thr)) / n, 2)
-    if best_res is None:
-        return None
-    inl = best_res < thr
-    for _ in range(2):
-        if inl.sum() < 2:
-            return None
-        inl = np.abs(Poly(t[inl], s[inl], 1)(t) - s) < thr
-    return inl
-
-
-def _grow_poly(t: np.ndarray, s: np.ndarray, start: np.ndarray, degree: int, thr: float
-               ) -> tuple[Poly, np.ndarray, np.ndarray]:
-    """The degree-``degree`` polynomial grown from the ``start`` inliers by refitting on the points within
-    ``thr`` until they settle (at most three refits): (poly, (N,) inlier mask, (N,) residuals poly(t) - s).
-    A refit on unchanged inliers would give the same polynomial, so it stops without one. One compiled
-    call (``kernels.grow_poly``)."""
-    c, h, coef, inl, r = kernels.grow_poly(t, s, start, int(degree), float(thr), 3)
-    return Poly.of(c, h, coef, degree), inl, r
+    return None if best_res is None else best_res < thr
 
 
 def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -> LineModel | str:
@@ -270,37 +254,17 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
     t, s = maxima.t[strong], maxima.s[strong]
     thr = cfg.ransac_threshold_px
     inl = _ransac_line(t, s, cfg.ransac_iterations, thr, rng)
-    if inl is None or inl.sum() < cfg.min_line_points:
-        got = 0 if inl is None else int(inl.sum())
+    got = 0
+    if inl is not None:
+        # Steps 1-2 past RANSAC's draws in one compiled call: the line's least squares, the polynomials grown
+        # from it and the degree the criterion and the sagitta choose.
+        ok, got, degree, c, h, coef, inl = kernels.curve_fits(
+            t, s, inl, float(thr), int(cfg.min_line_points), int(cfg.max_poly_degree), cfg.curve != "never",
+            _SIGMA_FLOOR_PX, _MIN_SAGITTA_PX)
+        got = int(got) if ok else 0
+    if got < cfg.min_line_points:
         return f"no line through the deepest points ({got} of {t.size} agree, need {cfg.min_line_points})"
-    fits = {1: _grow_poly(t, s, inl, 1, thr)}
-    n = t.size
-    degree = 1
-    if cfg.curve != "never" and cfg.max_poly_degree >= 2 and fits[1][1].sum() > 5:
-        fits[2] = _grow_poly(t, s, fits[1][1], 2, thr)
-        r2 = fits[2][2][fits[2][1]]
-        sigma = max(float(np.std(r2)), _SIGMA_FLOOR_PX)
-
-        def criterion(deg: int) -> float:
-            r = fits[deg][2]
-            return float(np.minimum(r * r, thr * thr).sum() / (sigma * sigma) + (deg + 1) * np.log(n))
-
-        best = criterion(1)
-        for deg in range(2, cfg.max_poly_degree + 1):
-            if deg not in fits:
-                if fits[deg - 1][1].sum() <= deg + 3:
-                    break
-                fits[deg] = _grow_poly(t, s, fits[deg - 1][1], deg, thr)
-            c = criterion(deg)
-            if c >= best:
-                break
-            best, degree = c, deg
-    if degree > 1:
-        t_span = np.linspace(t[fits[degree][1]].min(), t[fits[degree][1]].max(), 50)
-        sagitta = np.abs(fits[degree][0](t_span) - fits[1][0](t_span)).max()
-        if sagitta < _MIN_SAGITTA_PX:
-            degree = 1
-    poly, inl, _ = fits[degree]
+    poly = Poly.of(c, h, coef, degree)
     if inl.sum() < cfg.min_line_points:
         return f"no line through the deepest points ({int(inl.sum())} of {t.size} agree)"
     t_in = t[inl]
@@ -322,7 +286,8 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
 
         shape = "line" if degree == 1 else "curve"
     ss = curve(ts)
-    rms = float(np.sqrt(np.mean((curve(t_in) - s[inl]) ** 2)))
+    r = curve(t_in) - s[inl]
+    rms = float(np.sqrt((r * r).sum() / r.size))
     inliers = np.zeros(maxima.t.size, dtype=bool)
     inliers[np.flatnonzero(strong)[inl]] = True
     return LineModel(maxima.scan, ts, ss, shape, degree, inliers, rms, curve)

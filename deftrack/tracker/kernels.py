@@ -357,69 +357,82 @@ def deformation_map(depth, valid, xn, yn, lin, const, dome, R, o, c, scale):  # 
     c3, c4, c5 = f(c[3]), f(c[4]), f(c[5])
     x_rows, y_cols = xn.shape[0] > 1, yn.shape[1] > 1
     # The valid values and counts, summed over each row's 3 neighbours (reflect-101 at the box's edges:
-    # the column before the first is the second, the one after the last the last but one).
-    hsum = np.empty((h, w), dtype=np.float32)
-    hcnt = np.empty((h, w), dtype=np.float32)
+    # the column before the first is the second, the one after the last the last but one), kept for three
+    # rows at a time (row r in slot r % 3): the vertical sum needs no more, and they stay in cache.
+    hsum = np.empty((3, w), dtype=np.float32)
+    hcnt = np.empty((3, w), dtype=np.float32)
     dv = np.empty(w, dtype=np.float32)
     cv = np.empty(w, dtype=np.float32)
     yr = np.empty(w, dtype=np.float32)
     drow = np.empty(w, dtype=depth.dtype)
-    for y in range(h):
-        xr = xn[y] if x_rows else xn[0]
-        if y_cols:
-            yr[:] = yn[y]
-        else:
-            yr[:] = yn[y, 0]
-        # The row into a contiguous buffer first: the depth is a view into the frame (strides known only
-        # at run time), which would keep the arithmetic below from vectorising.
-        src = depth[y]
-        for x in range(w):
-            drow[x] = src[x]
-        vrow = valid[y]
-        # Branch-free inner loops (one per model) that the compiler can vectorise.
-        if dome:
-            for x in range(w):
-                xx, yy = xr[x], yr[x]
-                z = f(drow[x])
-                zs = z * fs
-                p = (r00 * xx + (r10 * yy + r20)) * zs - o0
-                q = (r01 * xx + (r11 * yy + r21)) * zs - o1
-                v = (l0 * xx + (l1 * yy + l2)) * z + k0 + ((c3 * p + c4 * q) * p + c5 * q * q)
-                dv[x] = v if vrow[x] else f(0.0)
-        else:
-            for x in range(w):
-                v = (l0 * xr[x] + (l1 * yr[x] + l2)) * f(drow[x]) + k0
-                dv[x] = v if vrow[x] else f(0.0)
-        for x in range(w):
-            cv[x] = f(1.0) if vrow[x] else f(0.0)
-        hs, hc = hsum[y], hcnt[y]
-        if w == 1:
-            hs[0], hc[0] = dv[0], cv[0]
-            continue
-        hs[0] = dv[1] + dv[0] + dv[1]
-        hc[0] = cv[1] + cv[0] + cv[1]
-        # The interior through shifted slices indexed from 0 (x - 1 as an index costs a wrap-around check
-        # per access, which keeps the loop from vectorising); the same sums in the same order.
-        hs_in, hc_in = hs[1:w - 1], hc[1:w - 1]
-        dl, dm, dr = dv[:w - 2], dv[1:w - 1], dv[2:]
-        cl, cm, cr = cv[:w - 2], cv[1:w - 1], cv[2:]
-        for x in range(w - 2):
-            hs_in[x] = dl[x] + dm[x] + dr[x]
-            hc_in[x] = cl[x] + cm[x] + cr[x]
-        hs[w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
-        hc[w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
     out = np.empty((h, w), dtype=np.float32)
+    done = 0  # rows summed so far
     for y in range(h):
+        while done <= min(y + 1, h - 1):
+            _row_sums(depth, valid, xn, yn, done, x_rows, y_cols, dome, l0, l1, l2, k0, fs, r00, r10, r20, r01,
+                      r11, r21, o0, o1, c3, c4, c5, dv, cv, yr, drow, hsum[done % 3], hcnt[done % 3])
+            done += 1
         ya = y - 1 if y > 0 else min(1, h - 1)
         yb = y + 1 if y < h - 1 else max(h - 2, 0)
-        sa, sb, sc = hsum[ya], hsum[y], hsum[yb]
-        ca, cb, cc = hcnt[ya], hcnt[y], hcnt[yb]
+        sa, sb, sc = hsum[ya % 3], hsum[y % 3], hsum[yb % 3]
+        ca, cb, cc = hcnt[ya % 3], hcnt[y % 3], hcnt[yb % 3]
         vrow, orow = valid[y], out[y]
         for x in range(w):
             num = sa[x] + sb[x] + sc[x]
             den = ca[x] + cb[x] + cc[x]
             orow[x] = num / den if vrow[x] else f(-1.0)
     return out
+
+
+@numba.njit(**_JIT)
+def _row_sums(depth, valid, xn, yn, y, x_rows, y_cols, dome, l0, l1, l2, k0, fs, r00, r10, r20, r01, r11, r21, o0,
+              o1, c3, c4, c5, dv, cv, yr, drow, hs, hc):  # pragma: no cover - compiled
+    """``deformation_map``'s row y: its valid values and counts summed over each pixel's 3 neighbours in
+    the row, into (w,) float32 ``hs`` / ``hc`` (``dv``, ``cv``, ``yr``, ``drow``: (w,) scratch rows)."""
+    f = np.float32
+    w = depth.shape[1]
+    xr = xn[y] if x_rows else xn[0]
+    if y_cols:
+        yr[:] = yn[y]
+    else:
+        yr[:] = yn[y, 0]
+    # The row into a contiguous buffer first: the depth is a view into the frame (strides known only
+    # at run time), which would keep the arithmetic below from vectorising.
+    src = depth[y]
+    for x in range(w):
+        drow[x] = src[x]
+    vrow = valid[y]
+    # Branch-free inner loops (one per model) that the compiler can vectorise.
+    if dome:
+        for x in range(w):
+            xx, yy = xr[x], yr[x]
+            z = f(drow[x])
+            zs = z * fs
+            p = (r00 * xx + (r10 * yy + r20)) * zs - o0
+            q = (r01 * xx + (r11 * yy + r21)) * zs - o1
+            v = (l0 * xx + (l1 * yy + l2)) * z + k0 + ((c3 * p + c4 * q) * p + c5 * q * q)
+            dv[x] = v if vrow[x] else f(0.0)
+    else:
+        for x in range(w):
+            v = (l0 * xr[x] + (l1 * yr[x] + l2)) * f(drow[x]) + k0
+            dv[x] = v if vrow[x] else f(0.0)
+    for x in range(w):
+        cv[x] = f(1.0) if vrow[x] else f(0.0)
+    if w == 1:
+        hs[0], hc[0] = dv[0], cv[0]
+        return
+    hs[0] = dv[1] + dv[0] + dv[1]
+    hc[0] = cv[1] + cv[0] + cv[1]
+    # The interior through shifted slices indexed from 0 (x - 1 as an index costs a wrap-around check
+    # per access, which keeps the loop from vectorising); the same sums in the same order.
+    hs_in, hc_in = hs[1:w - 1], hc[1:w - 1]
+    dl, dm, dr = dv[:w - 2], dv[1:w - 1], dv[2:]
+    cl, cm, cr = cv[:w - 2], cv[1:w - 1], cv[2:]
+    for x in range(w - 2):
+        hs_in[x] = dl[x] + dm[x] + dr[x]
+        hc_in[x] = cl[x] + cm[x] + cr[x]
+    hs[w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
+    hc[w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
 
 
 @numba.njit(**_JIT)
@@ -729,16 +742,20 @@ def ridge_along(d, si, k, floor_m, deepest_m):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
-def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compiled
-    """(h, w) bool: the (h, w) uint8 0/1 fill of a convex polygon, eroded by a symmetric structuring
-    element given as ``half_widths`` ((2r + 1,) int64: the half-width of its run of ones in each row, -1
-    for an empty row; ``cv2.erode`` with a zero border), and where the (h, w) ``depth`` is not 0.
+def eroded_convex_aoi(filled, half_widths, depth, y0, x0):  # pragma: no cover - compiled
+    """The AOI of a box and its depth: ((h, w) bool: the (h, w) uint8 0/1 fill of a convex polygon, eroded
+    by a symmetric structuring element given as ``half_widths`` ((2r + 1,) int64: the half-width of its run
+    of ones in each row, -1 for an empty row; ``cv2.erode`` with a zero border), and where the box's depth
+    is not 0; (h, w) a C-contiguous copy of the box's depth). The box is the (h, w) pixels of the (H, W) raw
+    ``depth`` from row y0, column x0 on.
 
     A convex fill is one run per row, so the erosion is one interval per row (no pass per kernel
     element); a row with a gap (a fill clipped at the border can have one) is checked pixel by pixel
     through the runs of ones either side of each pixel. Each row's run is found from its ends inwards
     (the box is mostly inside the fill), and an empty row counts as one run (of nothing): it empties the
-    rows whose erosion reaches it through their intervals alone."""
+    rows whose erosion reaches it through their intervals alone. The depth is copied row by row in the
+    same pass (the kernels that read it per pixel run several times faster on contiguous rows than on a
+    view into the frame)."""
     h, w = filled.shape
     r = (half_widths.shape[0] - 1) // 2
     first = np.full(h, w, dtype=np.int64)
@@ -778,7 +795,11 @@ def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compile
                 run = run + 1 if filled[y, x] else 0
                 right[y, x] = run
     out = np.zeros((h, w), dtype=np.bool_)
+    box = np.empty((h, w), dtype=depth.dtype)
     for y in range(h):
+        src, dst = depth[y0 + y, x0:x0 + w], box[y]
+        for x in range(w):
+            dst[x] = src[x]
         lo, hi = 0, w - 1
         exact = True
         for dy in range(-r, r + 1):
@@ -795,7 +816,7 @@ def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compile
         lo, hi = max(lo, 0), min(hi, w - 1)
         if hi < lo:
             continue
-        dseg = depth[y, lo:hi + 1]
+        dseg = dst[lo:hi + 1]
         oseg = out[y, lo:hi + 1]
         if exact:
             for i in range(oseg.shape[0]):
@@ -812,7 +833,7 @@ def eroded_convex_aoi(filled, half_widths, depth):  # pragma: no cover - compile
                         ok = False
                         break
             oseg[i] = ok
-    return out
+    return out, box
 
 
 @numba.njit(**_JIT)
@@ -1126,6 +1147,74 @@ def grow_poly(t, s, start, degree, thr, refits):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
+def _std(v):  # pragma: no cover - compiled
+    """``np.std`` of the (n,) float64 ``v`` (n >= 1), with numpy's sums."""
+    d = v - numpy_sum(v) / v.shape[0]
+    return np.sqrt(numpy_sum(d * d) / v.shape[0])
+
+
+@numba.njit(**_JIT)
+def _linspace(lo, hi, num):  # pragma: no cover - compiled
+    """``np.linspace(lo, hi, num)`` (num >= 2), its arithmetic."""
+    div = num - 1
+    delta = hi - lo
+    step = delta / div
+    out = np.empty(num)
+    for i in range(num):
+        out[i] = (i / div * delta if step == 0 else i * step) + lo
+    out[num - 1] = hi
+    return out
+
+
+@numba.njit(**_JIT)
+def curve_fits(t, s, inl, thr, min_points, max_degree, curves, sigma_floor, min_sagitta):  # pragma: no cover
+    """The line or curve through the (N,) points (t, s) from RANSAC's inlier mask ``inl`` (see ``fitting``
+    steps 1-2): the line refitted by least squares on its points within ``thr`` twice; when at least
+    ``min_points`` agree, the polynomials from degree 1 up, each grown (``grow_poly``, three refits) from
+    the previous degree's inliers; with ``curves`` degrees 2..``max_degree`` are tried while each lowers
+    the robust BIC ``sum(min(r^2, thr^2)) / sigma^2 + (degree + 1) ln(N)`` (sigma the quadratic fit's
+    inlier residual scale, at least ``sigma_floor``), and a curve that deviates from the straight line by
+    less than ``min_sagitta`` over its inliers' span (50 samples) is the line.
+
+    Returns (ok: the line could be refitted, the number of points agreeing with it, degree, c, h,
+    (degree + 1,) coef of the chosen polynomial (``poly_solve``'s form), (N,) its inlier mask); degree 0
+    when fewer than ``min_points`` agree (the rest undefined)."""
+    n = t.shape[0]
+    none = np.zeros(1)
+    for _ in range(2):
+        if inl.sum() < 2:
+            return False, 0, 0, 0.0, 1.0, none, inl
+        c, h, coef = poly_solve(t[inl], s[inl], 1)
+        inl = np.abs(poly_eval(t, c, h, coef) - s) < thr
+    n_agree = inl.sum()
+    if n_agree < min_points:
+        return True, n_agree, 0, 0.0, 1.0, none, inl
+    c1, h1, coef1, inl1, r1 = grow_poly(t, s, inl, 1, thr, 3)
+    degree, c, h, coef, best_inl = 1, c1, h1, coef1, inl1
+    if curves and max_degree >= 2 and inl1.sum() > 5:
+        cd, hd, coefd, inld, rd = grow_poly(t, s, inl1, 2, thr, 3)
+        sigma = max(_std(rd[inld]), sigma_floor)
+        best = _robust_criterion(r1, thr, sigma, 2, n)
+        for deg in range(2, max_degree + 1):
+            if deg > 2:
+                # The previous degree was chosen (the loop stops at the first that is not).
+                if inld.sum() <= deg + 3:
+                    break
+                cd, hd, coefd, inld, rd = grow_poly(t, s, inld, deg, thr, 3)
+            crit = _robust_criterion(rd, thr, sigma, deg + 1, n)
+            if crit >= best:
+                break
+            best, degree, c, h, coef, best_inl = crit, deg, cd, hd, coefd, inld
+    if degree > 1:
+        span = t[best_inl]
+        t_span = _linspace(span.min(), span.max(), 50)
+        sagitta = np.abs(poly_eval(t_span, c, h, coef) - poly_eval(t_span, c1, h1, coef1)).max()
+        if sagitta < min_sagitta:
+            degree, c, h, coef, best_inl = 1, c1, h1, coef1, inl1
+    return True, n_agree, degree, c, h, coef, best_inl
+
+
+@numba.njit(**_JIT)
 def run_around(ok, lo, hi):  # pragma: no cover - compiled
     """[new_lo, new_hi]: the span [lo, hi] widened over the (n,) bool ``ok`` entries next to it on both
     sides (up to the first False beyond it, or the ends)."""
@@ -1180,6 +1269,182 @@ def frame_coords(P, R, origin):  # pragma: no cover - compiled
         for j in range(3):
             out[j, i] = x * R[0, j] + y * R[1, j] + z * R[2, j]
     return out
+
+
+@numba.njit(**_JIT)
+def _pairwise_block(a, lo, n):  # pragma: no cover - compiled
+    """numpy's pairwise sum of a[lo:lo + n] for n <= 128: eight accumulators, then the rest in turn."""
+    if n < 8:
+        res = -0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        j = lo + i
+        r0 += a[j]
+        r1 += a[j + 1]
+        r2 += a[j + 2]
+        r3 += a[j + 3]
+        r4 += a[j + 4]
+        r5 += a[j + 5]
+        r6 += a[j + 6]
+        r7 += a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@numba.njit(**_JIT)
+def _pairwise_sum(a, lo, n):  # pragma: no cover - compiled
+    """The sum of a[lo:lo + n] in numpy's pairwise order (``np.add.reduce`` of a contiguous float64 vector:
+    blocks of at most 128 (``_pairwise_block``), halves (rounded down to a multiple of 8) above), so that it
+    is numpy's sum to the bit. The halving runs on an explicit stack: numba's on-disk cache cannot hold a
+    recursive function."""
+    if n <= 128:
+        return _pairwise_block(a, lo, n)
+    los = np.empty(64, np.int64)
+    ns = np.empty(64, np.int64)
+    left = np.empty(64)
+    phase = np.zeros(64, np.int64)  # 1: the left half is being summed; 2: the right half
+    sp = 0
+    los[0], ns[0] = lo, n
+    while True:
+        c_lo, c_n = los[sp], ns[sp]
+        if c_n > 128:
+            n2 = c_n // 2
+            n2 -= n2 % 8
+            phase[sp] = 1
+            sp += 1
+            los[sp], ns[sp], phase[sp] = c_lo, n2, 0
+            continue
+        value = _pairwise_block(a, c_lo, c_n)
+        sp -= 1
+        while sp >= 0 and phase[sp] == 2:
+            value = left[sp] + value
+            sp -= 1
+        if sp < 0:
+            return value
+        left[sp], phase[sp] = value, 2
+        n2 = ns[sp] // 2
+        n2 -= n2 % 8
+        c_lo, c_n = los[sp] + n2, ns[sp] - n2
+        sp += 1
+        los[sp], ns[sp], phase[sp] = c_lo, c_n, 0
+
+
+@numba.njit(**_JIT)
+def numpy_sum(a):  # pragma: no cover - compiled
+    """``float(a.sum())`` of the (n,) float64 ``a`` as numpy sums it (pairwise)."""
+    return 0.0 + _pairwise_sum(a, 0, a.shape[0])
+
+
+@numba.njit(**_JIT)
+def _masked_mean(v, rows):  # pragma: no cover - compiled
+    """The mean of (M,) ``v`` over the (M,) bool ``rows`` (numpy's sum of the gathered values over their
+    count, at least 1)."""
+    sel = v[rows]
+    return numpy_sum(sel) / max(sel.shape[0], 1)
+
+
+@numba.njit(**_JIT)
+def _median(v):  # pragma: no cover - compiled
+    """The median of the (n,) float64 ``v`` (n >= 1; the mean of the two middle ones for an even n)."""
+    s = np.sort(v)
+    n = s.shape[0]
+    k = n // 2
+    return s[k] if n % 2 else 0.5 * (s[k - 1] + s[k])
+
+
+@numba.njit(**_JIT)
+def _robust_criterion(r, thr_m, sigma, k, m):  # pragma: no cover - compiled
+    """The robust BIC ``sum(min(r^2, thr^2)) / sigma^2 + k ln(m)`` of the (M,) residuals ``r``."""
+    t2 = thr_m * thr_m
+    c = np.empty(r.shape[0])
+    for i in range(r.shape[0]):
+        c[i] = min(r[i] * r[i], t2)
+    return numpy_sum(c) / (sigma * sigma) + k * np.log(m)
+
+
+@numba.njit(**_JIT)
+def surface_fits(P, start, R, thr_m, rounds, dome, sigma_floor_m):  # pragma: no cover - compiled
+    """The surface fit's models on the (3, M) camera-frame points P (rows x, y, z, metres), from the inlier
+    mask ``start`` of the seed plane whose frame is R (3, 3; columns e1, e2, n): see ``surface`` steps 2-4.
+
+    In R about the centre of the start inliers: the trimmed plane (``trimmed_fit``, at most ``rounds``
+    fits; none from fewer than 10 start inliers), re-centred as its own frame (R_plane, o_plane: origin on
+    it at its inliers' centre, normal its own; its height coefficients then all zero), and as
+    ``1 / z = abc . (x, y, 1)`` with the number of points within ``thr_m`` of it in depth. With ``dome``:
+    the trimmed dome grown from the plane's inliers, re-centred on its normal at its inliers' centre
+    (R_dome, o_dome) and fitted again there. Then each model's robust BIC over all M points,
+    ``sum(min(r^2, thr^2)) / sigma^2 + k ln(M)`` (k = 3, 6; sigma the MAD scale of the inlier residuals of
+    the dome, or of the plane when there is no dome, at least ``sigma_floor_m``).
+
+    Returns (plane ok, R_plane, o_plane, abc, n_near, plane criterion, dome ok, R_dome, o_dome, (6,) dome
+    coefficients, dome criterion); not ok: that model could not be fitted (the rest undefined)."""
+    m = P.shape[1]
+    n_start = 0
+    for i in range(m):
+        n_start += start[i]
+    origin = masked_centre(P, start)
+    pqh = frame_coords(P, R, origin)
+    p, q, hh = pqh[0], pqh[1], pqh[2]
+    zero3 = np.zeros(3)
+    eye = np.eye(3)
+    if n_start < 10:
+        return False, eye, zero3, zero3, 0, 0.0, False, eye, zero3, np.zeros(6), 0.0
+    ok_p, coef, inl, r = trimmed_fit(p, q, hh, start, thr_m, False, rounds)
+    if not ok_p:
+        return False, eye, zero3, zero3, 0, 0.0, False, eye, zero3, np.zeros(6), 0.0
+    # The plane in its own frame: origin on it at the inliers' centre, normal its own (exact, no refit).
+    pc, qc = _masked_mean(p, inl), _masked_mean(q, inl)
+    hc = coef[0] + coef[1] * pc + coef[2] * qc
+    o_plane = np.empty(3)
+    n_raw = np.empty(3)
+    for i in range(3):
+        o_plane[i] = origin[i] + (R[i, 0] * pc + R[i, 1] * qc + R[i, 2] * hc)
+        n_raw[i] = R[i, 0] * -coef[1] + R[i, 1] * -coef[2] + R[i, 2]
+    R_plane = frame_from_normal(n_raw)
+    tilt = R_plane[0, 2] * R[0, 2] + R_plane[1, 2] * R[1, 2] + R_plane[2, 2] * R[2, 2]
+    r_plane = r * tilt
+    # The plane as 1 / z = abc . (x, y, 1): n . X = n . o with n its normal, so abc = n / (n . o).
+    n_dot_o = R_plane[0, 2] * o_plane[0] + R_plane[1, 2] * o_plane[1] + R_plane[2, 2] * o_plane[2]
+    abc = np.empty(3)
+    for i in range(3):
+        abc[i] = R_plane[i, 2] / n_dot_o
+    near = plane_inliers(P, abc, thr_m)
+    n_near = 0
+    for i in range(m):
+        n_near += near[i]
+    ok_d = False
+    R_dome, o_dome, coef_d = eye, zero3, np.zeros(6)
+    ref, r_ref = inl, r_plane
+    if dome:
+        got, c1, inl_1, _ = trimmed_fit(p, q, hh, inl, thr_m, True, rounds)
+        if got:
+            # Re-centre: the frame's normal becomes the dome's normal at its inliers' centre; refit there.
+            pcv = np.array([_masked_mean(p, inl_1)])
+            qcv = np.array([_masked_mean(q, inl_1)])
+            o_d = surface_points(pcv, qcv, R, origin, c1)[0]
+            R_d = frame_from_normal(surface_normals(pcv, qcv, R, c1)[0])
+            pqh_d = frame_coords(P, R_d, o_d)
+            got, c2, inl_2, r2 = trimmed_fit(pqh_d[0], pqh_d[1], pqh_d[2], inl_1, thr_m, True, rounds)
+            if got:
+                ok_d = True
+                R_dome, o_dome, coef_d = R_d, o_d, c2
+                ref, r_ref = inl_2, r2
+    sel = r_ref[ref]
+    sigma = np.nan  # no inliers left: no scale, no criterion prefers the dome
+    if sel.shape[0]:
+        sigma = max(1.4826 * _median(np.abs(sel - _median(sel))), sigma_floor_m)
+    crit_p = _robust_criterion(r_plane, thr_m, sigma, 3, m)
+    crit_d = _robust_criterion(r_ref, thr_m, sigma, 6, m) if ok_d else 0.0
+    return True, R_plane, o_plane, abc, n_near, crit_p, ok_d, R_dome, o_dome, coef_d, crit_d
 
 
 @numba.njit(**_JIT)
@@ -1329,8 +1594,14 @@ def robust_max(v, window, percentile):  # pragma: no cover - compiled
     running = np.empty(n)
     buf = np.empty(window)
     for i in range(n):
-        buf[:] = v[i:i + window]
-        buf.sort()
+        # The window sorted by insertion (a few values: a library sort's set-up costs more than the work).
+        for j in range(window):
+            x = v[i + j]
+            k = j
+            while k > 0 and buf[k - 1] > x:
+                buf[k] = buf[k - 1]
+                k -= 1
+            buf[k] = x
         running[i] = buf[window // 2]
     running.sort()
     pos = (n - 1) * percentile / 100.0
@@ -1430,8 +1701,12 @@ def warm_up() -> float:
     idx = np.zeros(2, np.int64)
     line_pair_scores(tt, tt, idx, idx + 1, 1.0)
     hull_candidates(np.zeros((3, 12)), np.ones(12, np.bool_))
-    for depth in depths:
-        eroded_convex_aoi(np.ones((4, 4), np.uint8), np.zeros(3, np.int64), depth)
+    # The frame's depth, writable or not (a frame decoded straight from a buffer).
+    frame_depth = np.ones((4, 4), np.uint16)
+    read_only = frame_depth.copy()
+    read_only.setflags(write=False)
+    for depth in (frame_depth, read_only):
+        eroded_convex_aoi(np.ones((2, 2), np.uint8), np.zeros(3, np.int64), depth, 1, 1)
     R, o, c, v = np.eye(3), np.zeros(3), np.zeros(6), np.zeros(2)
     frame_from_normal(np.array([0.0, 0.0, 1.0]))
     surface_points(v, v, R, o, c)
@@ -1443,6 +1718,9 @@ def warm_up() -> float:
     plane_inliers(P, np.ones(3), 0.001)
     frame_coords(P, R, masked_centre(P, rows))
     surface_outline(P, R, masked_centre(P, rows), c, 0.001, 0.03, rows)
+    for dome in (False, True):
+        surface_fits(P, rows, R, 0.001, 5, dome, 0.0002)
+    numpy_sum(tt)
     ui, vi = box_indices(np.zeros((2, 2)), 0, 0, 4, 4)
     for depth in depths:
         depth_along(depth, ui, vi, 1e-3)
@@ -1451,6 +1729,8 @@ def warm_up() -> float:
     smooth_line(tt, tt, tt, tt, 0.5, 8.0)
     poly_solve(tt, tt, 1)
     grow_poly(tt, tt, np.ones(4, np.bool_), 1, 1.0, 3)
+    for curves in (False, True):
+        curve_fits(tt, tt, np.ones(4, np.bool_), 1.0, 3, 3, curves, 0.5, 2.0)
     run_around(np.ones(4, np.bool_), 1, 2)
     _warm = True
     return time.perf_counter() - t0

@@ -11,7 +11,7 @@ deformation below it.
    negative semi-definite Hessian: a top that falls away towards its edges; a valley is a deformation,
    never the surface). Each model is fitted by trimmed least squares: fit, drop what lies more than
    ``surface_inlier_m`` below or above it (the deformation, the sides, flying pixels), refit, until the
-   inliers settle (``_trimmed_fit``). A deformation covering half of the top is dropped like any
+   inliers settle (``kernels.trimmed_fit``). A deformation covering half of the top is dropped like any
    other outlier, and the fit grows from the seed's inliers over a domed top.
 3. The frame is re-centred on the fitted surface's normal at the inliers' centre, so that depth below the
    surface is measured along the object's own "up".
@@ -163,23 +163,8 @@ def _frame_from_normal(n: np.ndarray) -> np.ndarray:
     return kernels.frame_from_normal(np.ascontiguousarray(n, dtype=np.float64))
 
 
-def _mean_of(values: np.ndarray, rows: np.ndarray) -> float:
-    """The mean of (M,) ``values`` over the (M,) bool ``rows`` (np.mean's overhead exceeds the work)."""
-    return float(values[rows].sum()) / max(int(np.count_nonzero(rows)), 1)
-
-
 def _height(coef: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return coef[0] + coef[1] * p + coef[2] * q + coef[3] * p * p + coef[4] * p * q + coef[5] * q * q
-
-
-def _trimmed_fit(pqh_t: np.ndarray, start: np.ndarray, thr_m: float, dome: bool
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Trimmed least squares on (3, M) rows p, q, h (metres) from the inlier mask ``start``: (coefficients,
-    inlier mask, (M,) residuals h - height) once the inliers settle (at most ``_TRIM_ROUNDS`` rounds); a
-    dome's upward curvature is clipped to none (a valley is a deformation, never the top). One compiled
-    call (``kernels.trimmed_fit``): the rounds' small normal equations cost less than numpy's calls."""
-    ok, coef, inl, r = kernels.trimmed_fit(pqh_t[0], pqh_t[1], pqh_t[2], start, float(thr_m), dome, _TRIM_ROUNDS)
-    return (coef, inl, r) if ok else None
 
 
 @dataclass
@@ -356,52 +341,25 @@ def fit_surface(points_camera_m: np.ndarray, inlier_m: float, iterations: int, r
             return None
         start = kernels.plane_inliers(P_t, kernels.float_vector(seed.abc), inlier_m)
     R = _frame_from_normal(seed.normal_camera)
-    n_start = int(np.count_nonzero(start))
-    origin = kernels.masked_centre(P_t, start)
-    pqh_t = kernels.frame_coords(P_t, R, origin)
-    got = _trimmed_fit(pqh_t, start, inlier_m, False) if n_start >= 10 else None
-    if got is None and seed is warm:
+    # Steps 2-4 in one compiled call (``kernels.surface_fits``): the trimmed plane and dome, re-centred, and
+    # each one's criterion.
+    (ok_plane, R_plane, o_plane, abc, n_near, crit_plane, ok_dome, R_dome, o_dome, coef_dome,
+     crit_dome) = kernels.surface_fits(P_t, start, R, float(inlier_m), _TRIM_ROUNDS, dome, _SIGMA_FLOOR_M)
+    if not ok_plane and seed is warm:
         # No plane grows from the previous frame's: the fit starts afresh (and reports its own figures).
         return fit_surface(points_camera_m, inlier_m, iterations, rng, dome, outline_ok)
-    if got is None:
+    if not ok_plane:
         # Too few points near any plane for a surface: the seed plane, with its (small) inlier share.
         n_away, dist = seed.abc / np.linalg.norm(seed.abc), seed.dist_m
         pm = P_t.sum(axis=1) / P_t.shape[1]
         return Surface(R, pm - (pm @ n_away - dist) * n_away, np.zeros(6), "plane", seed.inlier_fraction,
                        seed.rms_m, np.zeros((0, 2)))
-    fits: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-    coef, inl, r = got
-    # The plane in its own frame: origin on it at the inliers' centre, normal its own (exact, no refit).
-    pc, qc = _mean_of(pqh_t[0], inl), _mean_of(pqh_t[1], inl)
-    o_plane = origin + R @ np.array([pc, qc, coef[0] + coef[1] * pc + coef[2] * qc])
-    R_plane = _frame_from_normal(R @ np.array([-coef[1], -coef[2], 1.0]))
-    fits["plane"] = (R_plane, o_plane, np.zeros(6), inl, r * (R_plane[:, 2] @ R[:, 2]))
-    # The plane as 1 / z = abc . (x, y, 1): n . X = n . o with n its normal, so abc = n / (n . o).
-    n_plane = R_plane[:, 2]
-    abc = n_plane / (n_plane @ o_plane)
-    n_near = int(np.count_nonzero(kernels.plane_inliers(P_t, kernels.float_vector(abc), inlier_m)))
-    plane = Plane(abc, n_near / inl.size, 0.0)
-    if dome:
-        got = _trimmed_fit(pqh_t, inl, inlier_m, True)
-        if got is not None:
-            coef, inl_d, _ = got
-            # Re-centre: the frame's normal becomes the dome's normal at its inliers' centre; refit there.
-            pc, qc = _mean_of(pqh_t[0], inl_d), _mean_of(pqh_t[1], inl_d)
-            tmp = Surface(R, origin, coef, "dome", 0.0, 0.0, np.zeros((0, 2)))
-            o_dome = tmp.point_at(np.array([pc]), np.array([qc]))[0]
-            R_dome = _frame_from_normal(tmp.normal_at(np.array([pc]), np.array([qc]))[0])
-            got = _trimmed_fit(kernels.frame_coords(P_t, R_dome, o_dome), inl_d, inlier_m, True)
-            if got is not None:
-                fits["dome"] = (R_dome, o_dome, *got)
-    m = P_t.shape[1]
-    res = {kind: f[4] for kind, f in fits.items()}
-    ref = fits["dome"][3] if "dome" in fits else fits["plane"][3]
-    r_ref = res["dome" if "dome" in fits else "plane"][ref]
-    sigma = max(1.4826 * median_of(np.abs(r_ref - median_of(r_ref))), _SIGMA_FLOOR_M)
-    crit = {kind: float(np.minimum(r * r, inlier_m * inlier_m).sum() / (sigma * sigma)
-                        + (3 if kind == "plane" else 6) * np.log(m)) for kind, r in res.items()}
-    kind = "dome" if "dome" in fits and crit["dome"] < crit["plane"] else "plane"
-    Rk, ok, coef, _, _ = fits[kind]
+    plane = Plane(abc, n_near / P_t.shape[1], 0.0)
+    crit = {"plane": crit_plane}
+    if ok_dome:
+        crit["dome"] = crit_dome
+    kind = "dome" if ok_dome and crit_dome < crit_plane else "plane"
+    Rk, ok, coef = (R_dome, o_dome, coef_dome) if kind == "dome" else (R_plane, o_plane, np.zeros(6))
     # Over all the fit points in one compiled pass: the inliers' count and squared residuals, and the
     # outline: the inliers, and what lies down to OUTLINE_BELOW_M below the surface (a groove, also where
     # it covers a corner of the face; the sides' upper parts, which lie under the face's edge), as the

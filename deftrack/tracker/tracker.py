@@ -81,8 +81,7 @@ def _fit_surface(det: Detection, frame: RGBDFrame, cfg: TrackerConfig, rng: np.r
                  warm: Plane | None = None) -> tuple[Surface | None, np.ndarray, np.ndarray]:
     x0, y0, w, h = det.bbox_px
     xn, yn = _normalised_grid(frame.intrinsics, x0, y0, w, h)
-    n_valid = int(np.count_nonzero(det.aoi_mask))
-    step = max(1, int(np.sqrt(n_valid / FIT_POINTS)))
+    step = max(1, int(np.sqrt(det.n_aoi_px / FIT_POINTS)))
     # (3, M) points of the AOI on a grid, and which of them lie at no depth edge: a fit point whose depth
     # differs from a neighbour's 2 px away by more than EDGE_JUMP_M (a flying pixel, a side seen at a
     # grazing angle) may not widen the top face's outline.
@@ -203,12 +202,26 @@ def _surface_line(det: Detection, frame: RGBDFrame, tcfg: TrackerConfig, rng: np
     return model, plane, defo, median_def, confidence
 
 
+#: Every frame's random draws (the RANSAC samples) start from this seed: a frame's result does not
+#: depend on the frames before it through them.
+RNG_SEED = 0
+_RNG_START = np.random.default_rng(RNG_SEED).bit_generator.state
+
+
 class _State:
     """What a ``Tracker`` carries from frame to frame besides the smoothing and the events: the last
-    fitted plane of the object's top (the next surface fit's warm start, see ``fit_surface``)."""
+    fitted plane of the object's top (the next surface fit's warm start, see ``fit_surface``), and a random
+    generator that each frame restarts from ``RNG_SEED`` (resetting its state costs a fraction of making
+    a new one)."""
 
     def __init__(self) -> None:
         self.plane: Plane | None = None
+        self._rng = np.random.default_rng(RNG_SEED)
+
+    def rng(self) -> np.random.Generator:
+        """The generator, restarted: the draws ``np.random.default_rng(RNG_SEED)`` would make."""
+        self._rng.bit_generator.state = _RNG_START
+        return self._rng
 
 
 def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
@@ -235,7 +248,8 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
         if model is None:
             return _done(res, clock, "no AOI row has valid depth")
     else:
-        out = _surface_line(det, frame, tcfg, np.random.default_rng(0), res, clock, state)
+        rng = state.rng() if state is not None else np.random.default_rng(RNG_SEED)
+        out = _surface_line(det, frame, tcfg, rng, res, clock, state)
         if isinstance(out, str):
             return _done(res, clock, out)
         model, plane, defo, median_def, confidence = out

@@ -269,7 +269,7 @@ def test_a_read_only_frame_needs_no_kernel_compiled_on_it() -> None:
 @pytest.mark.parametrize("erode_px", [0, 1, 3, 5])
 def test_eroded_convex_aoi_equals_opencv_erode(erode_px) -> None:
     """Random convex hulls (also touching the box's border), eroded as cv2.erode with an ellipse and a zero
-    border, restricted to valid depth."""
+    border, restricted to valid depth; the box's depth copied out of the frame's."""
     from deftrack.tracker.detection import _half_widths, _kernel
 
     rng = np.random.default_rng(erode_px)
@@ -282,8 +282,13 @@ def test_eroded_convex_aoi_equals_opencv_erode(erode_px) -> None:
         k = _kernel(2 * erode_px + 1)
         want = filled if k is None else cv2.erode(filled, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
         want = want.view(bool) & (depth != 0)
-        got = kernels.eroded_convex_aoi(filled, _half_widths(2 * erode_px + 1), depth)
+        # The box lies inside a larger frame's depth: its copy comes back with the AOI.
+        y0, x0 = int(rng.integers(0, 4)), int(rng.integers(0, 4))
+        frame_depth = np.zeros((h + 6, w + 6), np.uint16)
+        frame_depth[y0:y0 + h, x0:x0 + w] = depth
+        got, box = kernels.eroded_convex_aoi(filled, _half_widths(2 * erode_px + 1), frame_depth, y0, x0)
         assert np.array_equal(got, want)
+        assert np.array_equal(box, depth) and box.flags.c_contiguous
 
 
 def _frame_reference(n):
@@ -615,3 +620,150 @@ def test_grow_poly_and_run_around_equal_the_numpy_reference(degree) -> None:
         new_lo = int(bad[bad < lo].max()) + 1 if np.any(bad < lo) else 0
         new_hi = int(bad[bad > hi].min()) - 1 if np.any(bad > hi) else ok.size - 1
         assert kernels.run_around(ok, lo, hi) == (new_lo, new_hi)
+
+
+def test_numpy_sum_is_numpys_pairwise_sum() -> None:
+    """The sums inside the fused kernels are numpy's to the bit: lengths below, at and above its blocks of
+    8 and 128 and their halvings, values over ten orders of magnitude."""
+    rng = np.random.default_rng(21)
+    for n in [*range(0, 140), 255, 256, 257, 600, 1500, 4097, 100_001]:
+        v = rng.normal(size=n) * 10.0 ** rng.uniform(-5.0, 5.0, n)
+        assert kernels.numpy_sum(v) == float(v.sum()), n
+
+
+def _surface_fits_reference(P_t, start, R, thr):
+    """The numpy steps ``kernels.surface_fits`` replaced (``fit_surface`` before): the plane and the dome
+    fitted, re-centred and compared, through the same per-point kernels."""
+    from deftrack.tracker.fitting import median_of
+
+    def mean_of(values, rows):
+        return float(values[rows].sum()) / max(int(np.count_nonzero(rows)), 1)
+
+    origin = kernels.masked_centre(P_t, start)
+    pqh = kernels.frame_coords(P_t, R, origin)
+    ok, coef, inl, r = kernels.trimmed_fit(pqh[0], pqh[1], pqh[2], start, thr, False, 5)
+    assert ok
+    pc, qc = mean_of(pqh[0], inl), mean_of(pqh[1], inl)
+    o_plane = origin + R @ np.array([pc, qc, coef[0] + coef[1] * pc + coef[2] * qc])
+    R_plane = kernels.frame_from_normal(R @ np.array([-coef[1], -coef[2], 1.0]))
+    r_plane = r * (R_plane[:, 2] @ R[:, 2])
+    abc = R_plane[:, 2] / (R_plane[:, 2] @ o_plane)
+    n_near = int(np.count_nonzero(kernels.plane_inliers(P_t, abc, thr)))
+    ok, c1, inl_1, _ = kernels.trimmed_fit(pqh[0], pqh[1], pqh[2], inl, thr, True, 5)
+    assert ok
+    pc, qc = np.array([mean_of(pqh[0], inl_1)]), np.array([mean_of(pqh[1], inl_1)])
+    o_dome = kernels.surface_points(pc, qc, R, origin, c1)[0]
+    R_dome = kernels.frame_from_normal(kernels.surface_normals(pc, qc, R, c1)[0])
+    pqh_d = kernels.frame_coords(P_t, R_dome, o_dome)
+    ok, c2, inl_2, r2 = kernels.trimmed_fit(pqh_d[0], pqh_d[1], pqh_d[2], inl_1, thr, True, 5)
+    assert ok
+    sel = r2[inl_2]
+    sigma = max(1.4826 * median_of(np.abs(sel - median_of(sel))), 0.0002)
+    m = P_t.shape[1]
+    crit = [float(np.minimum(rr * rr, thr * thr).sum() / (sigma * sigma) + k * np.log(m))
+            for rr, k in ((r_plane, 3), (r2, 6))]
+    return R_plane, o_plane, abc, n_near, crit[0], R_dome, o_dome, c2, crit[1]
+
+
+@pytest.mark.parametrize(("sag_m", "camera_height_m", "angle_deg"), [(0.0, 0.6, 20.0), (0.008, 0.35, -35.0),
+                                                                     (0.0, 0.29, 70.0)])
+def test_surface_fits_equal_the_numpy_reference(sag_m, camera_height_m, angle_deg) -> None:
+    """The surface fit's models in one compiled call, as the numpy steps between the per-point kernels gave
+    them: the trimmed plane in its own frame and as 1 / z = abc . (x, y, 1), the re-centred dome, and both
+    criteria (the 3 x 3 products summed in another order: within 1e-15 m and a relative 1e-12)."""
+    frame, det, surface, xn, yn = _scene(sag_m, camera_height_m, angle_deg)
+    P_all, _ = kernels.fit_grid(det.depth, det.aoi_mask, xn, yn, 3, frame.depth_scale_m, 5.0)
+    P_t = np.ascontiguousarray(P_all[:, ::-(-P_all.shape[1] // 600)])
+    start = kernels.plane_inliers(P_t, kernels.float_vector(surface.plane.abc), 0.0015)
+    R = kernels.frame_from_normal(-surface.plane.abc / np.linalg.norm(surface.plane.abc))
+    want = _surface_fits_reference(P_t, start, R, 0.0015)
+    got = kernels.surface_fits(P_t, start, R, 0.0015, 5, True, 0.0002)
+    assert got[0] and got[6]
+    got = got[1:6] + got[7:]
+    for name, g, w in zip(("R_plane", "o_plane", "abc", "n_near", "crit_plane", "R_dome", "o_dome", "coef_dome",
+                           "crit_dome"), got, want, strict=True):
+        g, w = np.asarray(g, dtype=float), np.asarray(w, dtype=float)
+        if name.startswith("crit"):
+            assert abs(float(g) - float(w)) <= 1e-12 * abs(float(w)), name
+        elif name == "abc":
+            assert float(np.abs(g - w).max()) <= 1e-12 * float(np.abs(w).max()), name
+        else:
+            assert float(np.abs(g - w).max()) <= 1e-15, (name, float(np.abs(g - w).max()))
+    plane_only = kernels.surface_fits(P_t, start, R, 0.0015, 5, False, 0.0002)
+    assert plane_only[0] and not plane_only[6]
+    assert np.array_equal(plane_only[1], got[0]) and plane_only[4] == got[3]
+    few = np.zeros(start.size, dtype=bool)
+    few[:9] = True
+    assert not kernels.surface_fits(P_t, few, R, 0.0015, 5, True, 0.0002)[0]
+
+
+def _curve_fits_reference(t, s, inl, thr, min_points, max_degree):
+    """The numpy steps ``kernels.curve_fits`` replaced (``fit_line`` before, past RANSAC's draws)."""
+    from deftrack.tracker.fitting import Poly
+
+    for _ in range(2):
+        inl = np.abs(Poly(t[inl], s[inl], 1)(t) - s) < thr
+    if inl.sum() < min_points:
+        return int(inl.sum()), 0, None, None
+
+    def grow(start, degree):
+        c, h, coef, got, r = kernels.grow_poly(t, s, start, degree, thr, 3)
+        return Poly.of(c, h, coef, degree), got, r
+
+    fits = {1: grow(inl, 1)}
+    degree = 1
+    fits[2] = grow(fits[1][1], 2)
+    sigma = max(float(np.std(fits[2][2][fits[2][1]])), 0.5)
+
+    def criterion(deg):
+        r = fits[deg][2]
+        return float(np.minimum(r * r, thr * thr).sum() / (sigma * sigma) + (deg + 1) * np.log(t.size))
+
+    best = criterion(1)
+    for deg in range(2, max_degree + 1):
+        if deg not in fits:
+            if fits[deg - 1][1].sum() <= deg + 3:
+                break
+            fits[deg] = grow(fits[deg - 1][1], deg)
+        c = criterion(deg)
+        if c >= best:
+            break
+        best, degree = c, deg
+    if degree > 1:
+        t_span = np.linspace(t[fits[degree][1]].min(), t[fits[degree][1]].max(), 50)
+        if np.abs(fits[degree][0](t_span) - fits[1][0](t_span)).max() < 2.0:
+            degree = 1
+    return int(inl.sum()), degree, fits[degree][0], fits[degree][1]
+
+
+@pytest.mark.parametrize("bend", [0.0, 2e-4, 2e-3, 1e-5])
+def test_curve_fits_equal_the_numpy_reference(bend) -> None:
+    """The line's refit, the polynomials grown from it and the degree chosen, in one compiled call, as the
+    numpy steps chose them: straight and bent maxima with outliers, a bend too small to count as a curve,
+    and too few points agreeing."""
+    rng = np.random.default_rng(31)
+    for trial in range(20):
+        t = np.sort(rng.choice(np.arange(100.0, 520.0), 120, replace=False))
+        s = 300.0 + 0.3 * t + bend * (t - 300.0) ** 2 + 1e-7 * (t - 300.0) ** 3 + rng.normal(0.0, 0.4, t.size)
+        s[::7] += rng.uniform(-30.0, 30.0, s[::7].size)
+        a, b = int(rng.integers(0, t.size)), int(rng.integers(0, t.size))
+        while t[a] == t[b]:
+            b = int(rng.integers(0, t.size))
+        slope = (s[b] - s[a]) / (t[b] - t[a])
+        inl = np.abs(s - (s[a] + slope * (t - t[a]))) < 2.0
+        min_points = 10 if trial % 5 else 200
+        n_agree, degree, poly, poly_inl = _curve_fits_reference(t, s, inl, 2.0, min_points, 3)
+        ok, got_agree, got_degree, c, h, coef, got_inl = kernels.curve_fits(t, s, inl, 2.0, min_points, 3, True,
+                                                                            0.5, 2.0)
+        assert ok and got_agree == n_agree
+        if n_agree < min_points:
+            assert got_degree == 0
+            continue
+        assert got_degree == degree and np.array_equal(got_inl, poly_inl)
+        assert (c, h) == (poly.c, poly.h) and np.array_equal(coef, poly.coef)
+    # Without curves the line; with no pair of distinct scan lines among the inliers, no line at all.
+    ok, _, degree, *_ = kernels.curve_fits(t, s, inl, 2.0, 10, 3, False, 0.5, 2.0)
+    assert ok and degree in (0, 1)
+    one = np.zeros(t.size, dtype=bool)
+    one[0] = True
+    assert not kernels.curve_fits(t, s, one, 2.0, 10, 3, True, 0.5, 2.0)[0]
