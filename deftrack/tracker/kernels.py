@@ -369,8 +369,56 @@ def deformation_map(depth, valid, xn, yn, lin, const, dome, R, o, c, scale):  # 
     done = 0  # rows summed so far
     for y in range(h):
         while done <= min(y + 1, h - 1):
-            _row_sums(depth, valid, xn, yn, done, x_rows, y_cols, dome, l0, l1, l2, k0, fs, r00, r10, r20, r01,
-                      r11, r21, o0, o1, c3, c4, c5, dv, cv, yr, drow, hsum[done % 3], hcnt[done % 3])
+            r = done
+            xr = xn[r] if x_rows else xn[0]
+            if y_cols:
+                for x in range(w):
+                    yr[x] = yn[r, x]
+            else:
+                yv = yn[r, 0]
+                for x in range(w):
+                    yr[x] = yv
+            # The row into a contiguous buffer first: the depth may be a view into the frame (strides known
+            # only at run time), which would keep the arithmetic below from vectorising.
+            src = depth[r]
+            for x in range(w):
+                drow[x] = src[x]
+            vrow = valid[r]
+            # Branch-free inner loops (one per model) that the compiler can vectorise; the value and the
+            # count in one loop.
+            if dome:
+                for x in range(w):
+                    xx, yy = xr[x], yr[x]
+                    z = f(drow[x])
+                    zs = z * fs
+                    p = (r00 * xx + (r10 * yy + r20)) * zs - o0
+                    q = (r01 * xx + (r11 * yy + r21)) * zs - o1
+                    v = (l0 * xx + (l1 * yy + l2)) * z + k0 + ((c3 * p + c4 * q) * p + c5 * q * q)
+                    ok = vrow[x]
+                    dv[x] = v if ok else f(0.0)
+                    cv[x] = f(1.0) if ok else f(0.0)
+            else:
+                for x in range(w):
+                    v = (l0 * xr[x] + (l1 * yr[x] + l2)) * f(drow[x]) + k0
+                    ok = vrow[x]
+                    dv[x] = v if ok else f(0.0)
+                    cv[x] = f(1.0) if ok else f(0.0)
+            hs, hc = hsum[r % 3], hcnt[r % 3]
+            if w == 1:
+                hs[0], hc[0] = dv[0], cv[0]
+            else:
+                hs[0] = dv[1] + dv[0] + dv[1]
+                hc[0] = cv[1] + cv[0] + cv[1]
+                # The interior through shifted slices indexed from 0 (x - 1 as an index costs a wrap-around
+                # check per access, which keeps the loop from vectorising); the same sums in the same order.
+                hs_in, hc_in = hs[1:w - 1], hc[1:w - 1]
+                dl, dm, dr = dv[:w - 2], dv[1:w - 1], dv[2:]
+                cl, cm, cr = cv[:w - 2], cv[1:w - 1], cv[2:]
+                for x in range(w - 2):
+                    hs_in[x] = dl[x] + dm[x] + dr[x]
+                    hc_in[x] = cl[x] + cm[x] + cr[x]
+                hs[w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
+                hc[w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
             done += 1
         ya = y - 1 if y > 0 else min(1, h - 1)
         yb = y + 1 if y < h - 1 else max(h - 2, 0)
@@ -382,57 +430,6 @@ def deformation_map(depth, valid, xn, yn, lin, const, dome, R, o, c, scale):  # 
             den = ca[x] + cb[x] + cc[x]
             orow[x] = num / den if vrow[x] else f(-1.0)
     return out
-
-
-@numba.njit(**_JIT)
-def _row_sums(depth, valid, xn, yn, y, x_rows, y_cols, dome, l0, l1, l2, k0, fs, r00, r10, r20, r01, r11, r21, o0,
-              o1, c3, c4, c5, dv, cv, yr, drow, hs, hc):  # pragma: no cover - compiled
-    """``deformation_map``'s row y: its valid values and counts summed over each pixel's 3 neighbours in
-    the row, into (w,) float32 ``hs`` / ``hc`` (``dv``, ``cv``, ``yr``, ``drow``: (w,) scratch rows)."""
-    f = np.float32
-    w = depth.shape[1]
-    xr = xn[y] if x_rows else xn[0]
-    if y_cols:
-        yr[:] = yn[y]
-    else:
-        yr[:] = yn[y, 0]
-    # The row into a contiguous buffer first: the depth is a view into the frame (strides known only
-    # at run time), which would keep the arithmetic below from vectorising.
-    src = depth[y]
-    for x in range(w):
-        drow[x] = src[x]
-    vrow = valid[y]
-    # Branch-free inner loops (one per model) that the compiler can vectorise.
-    if dome:
-        for x in range(w):
-            xx, yy = xr[x], yr[x]
-            z = f(drow[x])
-            zs = z * fs
-            p = (r00 * xx + (r10 * yy + r20)) * zs - o0
-            q = (r01 * xx + (r11 * yy + r21)) * zs - o1
-            v = (l0 * xx + (l1 * yy + l2)) * z + k0 + ((c3 * p + c4 * q) * p + c5 * q * q)
-            dv[x] = v if vrow[x] else f(0.0)
-    else:
-        for x in range(w):
-            v = (l0 * xr[x] + (l1 * yr[x] + l2)) * f(drow[x]) + k0
-            dv[x] = v if vrow[x] else f(0.0)
-    for x in range(w):
-        cv[x] = f(1.0) if vrow[x] else f(0.0)
-    if w == 1:
-        hs[0], hc[0] = dv[0], cv[0]
-        return
-    hs[0] = dv[1] + dv[0] + dv[1]
-    hc[0] = cv[1] + cv[0] + cv[1]
-    # The interior through shifted slices indexed from 0 (x - 1 as an index costs a wrap-around check
-    # per access, which keeps the loop from vectorising); the same sums in the same order.
-    hs_in, hc_in = hs[1:w - 1], hc[1:w - 1]
-    dl, dm, dr = dv[:w - 2], dv[1:w - 1], dv[2:]
-    cl, cm, cr = cv[:w - 2], cv[1:w - 1], cv[2:]
-    for x in range(w - 2):
-        hs_in[x] = dl[x] + dm[x] + dr[x]
-        hc_in[x] = cl[x] + cm[x] + cr[x]
-    hs[w - 1] = dv[w - 2] + dv[w - 1] + dv[w - 2]
-    hc[w - 1] = cv[w - 2] + cv[w - 1] + cv[w - 2]
 
 
 @numba.njit(**_JIT)
@@ -450,27 +447,31 @@ def scan_maxima(d, stride, floor_m, k, run_level, run_factor):  # pragma: no cov
     n_lines = 0
     for i in range(m):
         r = i * stride
-        any_valid = False
+        row = d[r]
+        # Branch-free reductions (they vectorise): whether any pixel is valid, the first and last
+        # surface-level one, then the deepest value between those and the first position it has.
+        n_valid = 0
         first_low = n
-        last_low = n - 1
+        last_low = -1
         for j in range(n):
-            v = d[r, j]
-            if v > -1.0:
-                any_valid = True
-                if v < floor_m:
-                    if first_low == n:
-                        first_low = j
-                    last_low = j
-        if any_valid:
+            v = row[j]
+            valid = v > -1.0
+            low = valid and v < floor_m
+            n_valid += valid
+            first_low = min(first_low, j if low else n)
+            last_low = max(last_low, j if low else -1)
+        if last_low < 0:
+            last_low = n - 1
+        if n_valid:
             n_lines += 1
         best = np.float32(-1.0)
-        idx = 0
         for j in range(first_low + 1, last_low):
-            if d[r, j] > best:
-                best = d[r, j]
-                idx = j
+            best = max(best, row[j])
         if not best >= floor_m:
             continue
+        idx = first_low + 1
+        while row[idx] != best:
+            idx += 1
         rows[count] = i
         pos[count] = peak_centroid_line(d, r, idx, best, k, run_level, run_factor)
         peaks[count] = best
