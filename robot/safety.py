@@ -381,35 +381,42 @@ def _check_cell_moves(cc: CellCollision, traj: Trajectory, kin: URKinematics, q_
                       p_now: np.ndarray, per_wp: list[np.ndarray], q_retreat_for_home: np.ndarray | None,
                       joint_into: frozenset[int]) -> tuple[Check, list[Clearance]]:
     names = traj.names
-    P = traj.positions_m
-    moves, skipped = [], []
+    # The TCP's straight line into each waypoint (from the current TCP for the first), m.
+    line_m = np.linalg.norm(np.diff(np.vstack([p_now, traj.positions_m]), axis=0), axis=1)
+    moves, skipped, linear_rows = [], [], []
     for label, lo, hi in trajectory_moves(names):
         if lo == 0:
             q0 = q_current
         else:
             q0 = per_wp[lo - 1][-1] if len(per_wp[lo - 1]) else np.full(6, np.nan)
-        ends = np.vstack([p_now if lo == 0 else P[lo - 1], P[lo:hi + 1]])
-        seg_len = np.linalg.norm(np.diff(ends, axis=0), axis=1)
+        seg_len = line_m[lo:hi + 1]
         length = float(seg_len.sum())
         K = np.vstack([np.asarray(q0, dtype=float)[None, :], *per_wp[lo:hi + 1]])
+        if len(K) < 2 or not np.isfinite(K).all():
+            skipped.append(label)
+            continue
         # How far along the move by TCP distance, as a person reads "62% along": sample k (1..n) of the n
         # into a waypoint is k / n of the way along the line into it, after the lines before it.
-        counts = np.array([len(x) for x in per_wp[lo:hi + 1]])
         if length > 0:
+            counts = np.array([len(x) for x in per_wp[lo:hi + 1]])
             line = np.repeat(np.arange(len(counts)), counts)
             k = np.arange(len(line)) - np.repeat(np.cumsum(counts) - counts, counts) + 1
             done = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
-            fracs = [np.zeros(1), (done[line] + seg_len[line] * k / counts[line]) / length]
+            fracs = np.concatenate([[0.0], (done[line] + seg_len[line] * k / counts[line]) / length])
         else:
-            fracs = [np.zeros(1), np.ones(len(K) - 1)]
-        if len(K) < 2 or not np.all(np.isfinite(K)):
-            skipped.append(label)
-            continue
+            fracs = np.concatenate([[0.0], np.ones(len(K) - 1)])
         # From the plunge on, the tool tip is meant to be in the object. The linear moves carry their flange
         # poses: the parts on the last link are bounded by the flange's straight travel.
-        linear = not (lo == hi and lo in joint_into)
-        flange = kin.fk_batch(K) @ kin.T_tcp_flange if linear else None
-        moves.append((label, K, np.concatenate(fracs), lo >= 1, flange))
+        if not (lo == hi and lo in joint_into):
+            linear_rows.append((len(moves), len(K)))
+        moves.append([label, K, fracs, lo >= 1, None])
+    if linear_rows:
+        # The flange poses of every linear move's knots in one FK call.
+        flange = kin.fk_batch(np.vstack([moves[m][1] for m, _ in linear_rows])) @ kin.T_tcp_flange
+        at = 0
+        for m, n in linear_rows:
+            moves[m][4] = flange[at:at + n]
+            at += n
     if q_retreat_for_home is not None:
         moves.append((f"move {len(moves) + len(skipped)} (retreat -> home)",
                       np.array([q_retreat_for_home, q_current]), np.array([0.0, 1.0]), False, None))

@@ -372,8 +372,11 @@ class URRobot(Robot):
         self._lock = threading.RLock()   # ur_rtde interfaces are not thread safe
         # The TCP last set, for the FK of joint targets (the final-pose check of a path with joint moves).
         self._T_flange_tcp = config.T_flange_tcp
-        # Its kinematics, built at connect (see _connect_owned) and given every new TCP.
-        self._kin: URKinematics | None = None
+        # Its kinematics, given every new TCP. Built here: the guide builds the backend before the frame
+        # and connects after it, so this is off the frame-to-command path (~2 ms); and before any script
+        # with a watchdog runs, as a process's first kinematics loads compiled kernels for up to seconds
+        # with the interpreter held, which would starve the kicks during a move.
+        self._kin = URKinematics(config.model, self._T_flange_tcp)
         self._arm_lock: ArmLock | None = None
         self._info: dict = {}
         self._keepalive: threading.Thread | None = None
@@ -402,9 +405,6 @@ class URRobot(Robot):
         timeout_s = self.config.connect_timeout_s
         probe_rtde(host, timeout_s)
         check_ready(host, timeout_s)
-        # Built before any script with a watchdog runs: a process's first kinematics loads compiled kernels
-        # for up to seconds with the interpreter held, which would starve the kicks during a move.
-        self._kin = URKinematics(self.config.model, self._T_flange_tcp)
         import rtde_control  # noqa: PLC0415  (hardware SDK: imported only when connecting)
         import rtde_receive  # noqa: PLC0415
 
@@ -582,8 +582,7 @@ class URRobot(Robot):
             if not control.setTcp([float(v) for v in matrix_to_pose_vector(T)]):
                 raise RobotError(f"robot at {self.config.host} refused setTcp (control script not running)")
             self._T_flange_tcp = T
-            if self._kin is not None:
-                self._kin.set_tcp(T)
+            self._kin.set_tcp(T)
             after_s = receive.getTimestamp() + RECEIVE_LAG_S
         # The receive connection may still hold a package from before the new offset: a TCP pose read next
         # (a flange pose taken back from it, a start pose) must be one computed with the new TCP.
@@ -639,8 +638,7 @@ class URRobot(Robot):
         ``movePath`` of movej and movel entries, the controller running them in order."""
         mixed = any(isinstance(seg, JointMove) for seg in segments)
         if mixed:
-            kin = self._kin or URKinematics(self.config.model, self._T_flange_tcp)
-            entries, rows = build_mixed_path(segments, kin)
+            entries, rows = build_mixed_path(segments, self._kin)
         else:
             entries, rows = [], build_movel_path(segments)
         if not rows:
