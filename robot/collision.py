@@ -37,6 +37,9 @@ _WRIST_INDICES = (4, 5, 6)
 _PIECE_RAD = 0.05
 #: The groups of parts that move with the joints (the base, among the arm's links, stands still).
 _MOVING = ("arm", "tool", "tool_tip")
+#: The two axes other than axis k, for a box's cross-section across its longest axis k.
+_OTHER_AXES = (np.array([1, 2]), np.array([0, 2]), np.array([0, 1]))
+_EYE3, _EYE4 = np.eye(3), np.eye(4)
 
 
 @dataclass
@@ -297,9 +300,9 @@ class CellCollision:
         if p.kind == "halfspace":
             self._p_kind[i], self._p_axis[i], self._p_half[i], self._p_radius[i] = ik_kernels.HALFSPACE, 2, 0.0, 0.0
             return
-        k = int(np.argmax(h))
+        k = int(h.argmax())
         self._p_kind[i], self._p_axis[i], self._p_half[i] = ik_kernels.BOX, k, float(h[k])
-        self._p_radius[i] = float(np.linalg.norm(np.delete(h, k)))
+        self._p_radius[i] = float(np.linalg.norm(h[_OTHER_AXES[k]]))
 
     def set_object_box(self, min_m, max_m) -> None:
         """Move the object's box (parts ``object`` and ``object:tool``) to (min (3,), max (3,)), base frame,
@@ -307,14 +310,15 @@ class CellCollision:
         lo, hi = np.asarray(min_m, dtype=float), np.asarray(max_m, dtype=float)
         c = self.min_clearance_m
         centre_m = 0.5 * (lo + hi)
-        centre = pin.SE3(np.eye(3), centre_m)
+        centre = pin.SE3(_EYE3, centre_m)
+        objects = self.geom_model.geometryObjects
         for i in self._object_parts:
             p = self.parts[i]
             size = hi - lo if p.group == "object" else np.maximum(hi - lo - 2 * c, 1e-4)
-            g = self.geom_model.geometryObjects[i]
+            g = objects[i]
             g.geometry.halfSide = 0.5 * size
             g.placement = centre
-            T = np.eye(4)
+            T = _EYE4.copy()
             T[:3, 3] = centre_m
             self.parts[i] = Part(p.name, p.link, p.kind, tuple(size.tolist()), p.joint, T, p.group, p.index,
                                  p.credit_m)
@@ -387,13 +391,13 @@ class CellCollision:
         model, data, gm, gd = self.pin_model, self.pin_data, self.geom_model, self.geom_data
         placed = -1
         n_eval = 0
-        lbs, cfgs, prs = rec_lb.tolist(), rec_cfg.tolist(), rec_pair.tolist()
+        lbs, cfgs, prs, ts = rec_lb.tolist(), rec_cfg.tolist(), rec_pair.tolist(), cfg_t.tolist()
         for kind, (lo, hi) in enumerate(((0, n_cell), (n_cell, len(lbs)))):
             for r in range(lo, hi):
                 lb, ci, p = lbs[r], cfgs[r], prs[r]
                 if lb > c and lb > best[kind].distance_m:
                     break
-                t = float(cfg_t[ci])
+                t = ts[ci]
                 k = min(int(t), N - 2) if N > 1 else 0
                 u = t - k
                 if ci != placed:

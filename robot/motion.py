@@ -73,8 +73,8 @@ def sample_lines(T_from: np.ndarray, targets: list[np.ndarray], step_m: float, s
                  ) -> tuple[list[int], np.ndarray, np.ndarray]:
     """:func:`sample_line` of every move ``T_from -> targets[0] -> targets[1] -> ...`` at once (the same
     poses): (samples per move, (S,) distance of each sample from its move's start in m, (S, 4, 4) poses)."""
-    A = np.concatenate([np.asarray(T_from, dtype=float)[None], np.asarray(targets, dtype=float)[:-1]])
     Bm = np.asarray(targets, dtype=float).reshape(-1, 4, 4)
+    A = np.concatenate([np.asarray(T_from, dtype=float).reshape(1, 4, 4), Bm[:-1]])
     W = _rotvecs_between(A[:, :3, :3], Bm[:, :3, :3])
     dist = np.linalg.norm(Bm[:, :3, 3] - A[:, :3, 3], axis=1)
     angle = np.linalg.norm(W, axis=1)

@@ -43,7 +43,7 @@ def check_plausibility(traj: Trajectory, safety: SafetyConfig, T_base_camera: np
     checks: list[Check] = []
 
     problems = []
-    mats = np.asarray(traj.matrices, dtype=float).reshape(-1, 4, 4)
+    mats = traj.matrix_array()
     tilts = tool_tilts_deg(mats)
     finite = tilts[np.isfinite(tilts)]
     worst = max(0.0, float(finite.max())) if len(finite) else 0.0

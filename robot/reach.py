@@ -54,7 +54,7 @@ class WalkedPath:
     step_joint: np.ndarray
 
 
-def walk_path_arrays(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, targets: list[np.ndarray],
+def walk_path_arrays(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, targets: list[np.ndarray] | np.ndarray,
                      step_m: float, step_rad: float = 0.05) -> WalkedPath:
     """The samples of the linear moves ``T_from -> targets[0] -> targets[1] -> ...`` (see :func:`walk_line`)
     as arrays, the IK of all of them solved at once (:meth:`URKinematics.ik_path_arrays`, the same joints as

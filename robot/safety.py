@@ -137,7 +137,7 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
 
     # Every comparison below is written so that NaN fails it: NaN is neither inside a limit nor outside it.
     problems = []
-    M = np.asarray(mats, dtype=float).reshape(-1, 4, 4)
+    M = traj.matrix_array()
     finite = np.isfinite(M).all(axis=(1, 2))
     # Only the waypoints with something to say are looked at one by one (in order, as every one would be).
     outside = ~finite | (P < lo).any(axis=1) | (P > hi).any(axis=1) if len(P) else finite
@@ -181,7 +181,7 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
         joint_into.add(len(mats) - 1)
     t0 = time.perf_counter()
     T_now = kin.fk_tcp(q_current)
-    joint_checks, joints, per_wp = _joint_space_checks(mats, names, kin, safety, q_current, T_now, joint_into,
+    joint_checks, joints, per_wp = _joint_space_checks(M, names, kin, safety, q_current, T_now, joint_into,
                                                        finite.tolist())
     t_walk = time.perf_counter()
     checks.extend(joint_checks)
@@ -212,10 +212,11 @@ def trajectory_moves(names: list[str]) -> list[tuple[str, int, int]]:
     return [(f"move {i} ({a} -> {b})", lo, hi) for i, (a, b, lo, hi) in enumerate(moves) if lo <= hi]
 
 
-def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinematics, safety: SafetyConfig,
+def _joint_space_checks(mats: np.ndarray, names: list[str], kin: URKinematics, safety: SafetyConfig,
                         q_current: np.ndarray, T_now: np.ndarray, joint_into: set[int], finite: list[bool]
                         ) -> tuple[list[Check], list[np.ndarray | None], list[np.ndarray]]:
-    """Reach, joint limits, configuration and joint steps along current -> waypoint 0 -> ... -> last,
+    """Reach, joint limits, configuration and joint steps along current -> waypoint 0 -> ... -> last
+    (``mats`` (K, 4, 4) the waypoints' poses),
     the joints at each waypoint (None where IK failed there) and, per waypoint, the joints of every
     sample of the move into it ((n, 6); rows of NaN where IK failed).
 
@@ -258,7 +259,7 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
             d_l.append([0.0])
             T_l.append(mats[i][None])
         else:
-            w = walk_path_arrays(kin, q_prev, T_from, [mats[i] for i in wps], safety.segment_check_step_m)
+            w = walk_path_arrays(kin, q_prev, T_from, mats[wps], safety.segment_check_step_m)
             wp_l.append(np.repeat(wps, w.counts))
             line_l.append(np.ones(len(w.Q), dtype=bool))
             Q_l += [w.Q]
@@ -270,24 +271,21 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
         if np.any(ok_l[-1]):
             q_prev = Q_l[-1][np.flatnonzero(ok_l[-1])[-1]]
     n_samples = sum(len(x) for x in wp_l)
-    per_wp: list[np.ndarray] = [np.zeros((0, 6)) for _ in mats]
+    no_samples = np.zeros((0, 6))  # shared by the waypoints without samples (never written)
+    per_wp: list[np.ndarray] = [no_samples] * len(mats)
     at_wp: list[np.ndarray | None] = [None] * len(mats)
     max_step = 0.0
-    sig_last = kin.signature_codes(q_current[None, :])[0]
-    if n_samples:
+    if not n_samples:
+        sig_last = kin.signature_codes(q_current[None, :])[0]
+    else:
         wp, line, solved = np.concatenate(wp_l), np.concatenate(line_l), np.concatenate(ok_l)
-        Q, step, step_joint = np.vstack(Q_l), np.concatenate(step_l), np.concatenate(joint_l)
-        d_m, poses = np.concatenate(d_l), np.concatenate(T_l)
+        Q, step = np.vstack(Q_l), np.concatenate(step_l)
         # Each solved sample's configuration against the one before it (the current joints' for the first).
         idx = np.flatnonzero(solved)
         codes = kin.signature_codes(np.vstack([q_current[None, :], Q[idx]]))
         sig_last = codes[-1]
         changed = np.zeros(len(wp), dtype=bool)
-        changed[idx] = np.any(codes[1:] != codes[:-1], axis=1)
-        before = np.zeros((len(wp), 3), dtype=int)
-        before[idx] = codes[:-1]
-        after = np.zeros((len(wp), 3), dtype=int)
-        after[idx] = codes[1:]
+        changed[idx] = (codes[1:] != codes[:-1]).any(axis=1)
         on_line = solved & line
         if on_line.any():
             max_step = float(step[on_line].max())
@@ -300,7 +298,14 @@ def _joint_space_checks(mats: list[np.ndarray], names: list[str], kin: URKinemat
             seg_len_m = float(np.linalg.norm(mats[i][:3, 3] - line_from[i][:3, 3]))
             return _where(i - 1, i, float(d_m[k]), seg_len_m, names)
 
-        for k in np.flatnonzero(~solved | (on_line & (changed | (step > limit)))).tolist():
+        flagged = np.flatnonzero(~solved | (on_line & (changed | (step > limit)))).tolist()
+        if flagged:  # the figures only a failure's words need
+            step_joint, d_m, poses = np.concatenate(joint_l), np.concatenate(d_l), np.concatenate(T_l)
+            before = np.zeros((len(wp), 3), dtype=int)
+            before[idx] = codes[:-1]
+            after = np.zeros((len(wp), 3), dtype=int)
+            after[idx] = codes[1:]
+        for k in flagged:
             if not solved[k]:
                 if kin.ik_all(poses[k]):
                     limits.append(f"{where(k)}: every IK solution is outside the joint limits")

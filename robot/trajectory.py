@@ -44,6 +44,9 @@ class Trajectory:
     normals_base: np.ndarray
     depth_m: float
     cfg: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    #: The (K, 4, 4) array the poses' matrices were cut from (views of it) and those views, for
+    #: :meth:`matrix_array`; None: the poses are arrays of their own.
+    stacked: tuple[np.ndarray, tuple[np.ndarray, ...]] | None = field(default=None, repr=False, compare=False)
 
     @property
     def names(self) -> list[str]:
@@ -53,10 +56,20 @@ class Trajectory:
     def matrices(self) -> list[np.ndarray]:
         return [T for _, T in self.poses]
 
+    def matrix_array(self) -> np.ndarray:
+        """(K, 4, 4) float the poses' matrices as one array, not to be written: the array they are views of
+        while the poses are still those views (a pose changed in place shows in it), else stacked anew."""
+        mats = self.matrices
+        if self.stacked is not None:
+            array, views = self.stacked
+            if len(views) == len(mats) and all(a is b for a, b in zip(mats, views, strict=True)):
+                return array
+        return np.asarray(mats, dtype=float).reshape(-1, 4, 4)
+
     @property
     def positions_m(self) -> np.ndarray:
         """(K, 3) TCP positions of all poses, base frame."""
-        return np.array([T[:3, 3] for _, T in self.poses])
+        return self.matrix_array()[:, :3, 3].copy()
 
     @property
     def path_length_m(self) -> float:
@@ -226,4 +239,5 @@ def build_trajectory(path_base_m: np.ndarray, normals_base: np.ndarray, cfg: Tra
     T[-1, :3, 3] = P[-1] + cfg.approach_height_m * N[-1]
     names = ["approach", "start", *["path"] * (n - 2), "end", "retreat"]
     poses = list(zip(names, T, strict=True))
-    return Trajectory(task=task, poses=poses, path_surface_m=P, normals_base=N, depth_m=depth_m, cfg=cfg)
+    return Trajectory(task=task, poses=poses, path_surface_m=P, normals_base=N, depth_m=depth_m, cfg=cfg,
+                      stacked=(T, tuple(M for _, M in poses)))
