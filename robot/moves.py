@@ -4,6 +4,7 @@ straight line in joint space. Poses are (4, 4) ``T_base_tcp`` in the base frame;
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +52,14 @@ class JointMove:
     name: str = ""
 
 
+@functools.lru_cache(maxsize=4)
+def _unit_steps(n_samples: int) -> np.ndarray:
+    """(n + 1,) 0, 1/n, ..., 1 (read only; made once per n)."""
+    u = np.linspace(0.0, 1.0, n_samples + 1)
+    u.flags.writeable = False
+    return u
+
+
 def joint_move_speed(kin: URKinematics, q0: np.ndarray, q1: np.ndarray, joint_speed_radps: float,
                      tcp_speed_max_mps: float, n_samples: int = 64) -> float:
     """The leading joint's speed (rad/s) for the joint move q0 -> q1 (6,) rad: ``joint_speed_radps``,
@@ -59,7 +68,7 @@ def joint_move_speed(kin: URKinematics, q0: np.ndarray, q1: np.ndarray, joint_sp
     lead = float(np.abs(dq).max())
     if lead <= 0:
         return joint_speed_radps
-    u = np.linspace(0.0, 1.0, n_samples + 1)
+    u = _unit_steps(n_samples)
     P = kin.fk_batch(np.asarray(q0, dtype=float)[None, :] + u[:, None] * dq[None, :])[:, :3, 3]
     # TCP metres per radian of the leading joint, worst sample interval.
     rate = float(np.linalg.norm(np.diff(P, axis=0), axis=1).max()) / (lead / n_samples)

@@ -402,7 +402,10 @@ def _check_cell_moves(cc: CellCollision, traj: Trajectory, kin: URKinematics, q_
             continue
         # How far along the move by TCP distance, as a person reads "62% along": sample k (1..n) of the n
         # into a waypoint is k / n of the way along the line into it, after the lines before it.
-        if length > 0:
+        if length > 0 and lo == hi:
+            n = len(K) - 1
+            fracs = np.concatenate([[0.0], seg_len[0] * np.arange(1, n + 1) / n / length])
+        elif length > 0:
             counts = np.array([len(x) for x in per_wp[lo:hi + 1]])
             line = np.repeat(np.arange(len(counts)), counts)
             k = np.arange(len(line)) - np.repeat(np.cumsum(counts) - counts, counts) + 1

@@ -8,6 +8,7 @@ follows the path direction (a blade along the cut) or the base x / y axis, proje
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -119,10 +120,20 @@ def _smooth(V: np.ndarray, half_width: int) -> np.ndarray:
     """Moving average along the rows, window shrinking at the ends (keeps the end values meaningful)."""
     if half_width <= 0 or len(V) < 3:
         return V.copy()
+    band, rows = _band(len(V), half_width)
+    return (band @ V) / rows
+
+
+@functools.lru_cache(maxsize=16)
+def _band(n: int, half_width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, n) the moving average's band (row i: 1 at rows i - half_width .. i + half_width that exist) and
+    (n, 1) its row sums; read only, made once per size (the same few path lengths come again and again)."""
     # Row i averages rows i - half_width .. i + half_width that exist: one banded sum for all rows.
-    k = np.arange(len(V))
+    k = np.arange(n)
     band = (np.abs(k[:, None] - k[None, :]) <= half_width).astype(float)
-    return (band @ V) / band.sum(axis=1)[:, None]
+    rows = band.sum(axis=1)[:, None]
+    band.flags.writeable = rows.flags.writeable = False
+    return band, rows
 
 
 def _arc_length(P: np.ndarray) -> np.ndarray:
@@ -149,7 +160,8 @@ def _resample_points(points_m: np.ndarray, spacing_m: float
     P = points_m[keep]
     if len(P) < 2:
         raise TrajectoryError("path: needs at least 2 distinct points")
-    s = _arc_length(P)
+    # No repeats (the usual case): the steps just measured are the kept points' steps.
+    s = np.concatenate([[0.0], np.cumsum(step)]) if len(P) == len(points_m) else _arc_length(P)
     length = float(s[-1])
     m = max(2, math.ceil(length / spacing_m - 1e-9) + 1)
     s_new = np.linspace(0.0, length, m)
@@ -182,7 +194,11 @@ def _tool_frames(P: np.ndarray, N: np.ndarray, tool_x: str) -> np.ndarray:
     """(M, 3, 3) rotations, one per point: z = -normal, x from the path direction or a base axis."""
     Z = -N
     if tool_x == "path":
-        D = np.gradient(P, axis=0)
+        # np.gradient along the rows (central differences, one-sided at the ends), written out: the same
+        # arithmetic without its general-purpose set-up.
+        D = np.empty_like(P)
+        D[1:-1] = (P[2:] - P[:-2]) / 2.0
+        D[0], D[-1] = P[1] - P[0], P[-1] - P[-2]
         D = _smooth(D, _SMOOTH_HALF_WIDTH)
     else:
         axis = np.array([1.0, 0.0, 0.0]) if tool_x == "base_x" else np.array([0.0, 1.0, 0.0])
@@ -196,7 +212,8 @@ def _tool_frames(P: np.ndarray, N: np.ndarray, tool_x: str) -> np.ndarray:
             f"trajectory.tool_x={tool_x!r}: {what} is parallel to the surface normal at path point {i}; "
             f"no tool x axis can be made")
     X = X / nx[:, None]
-    Y = np.cross(Z, X)
+    # Z x X, component by component as np.cross computes it.
+    Y = Z[:, [1, 2, 0]] * X[:, [2, 0, 1]] - Z[:, [2, 0, 1]] * X[:, [1, 2, 0]]
     return np.stack([X, Y, Z], axis=2)
 
 
