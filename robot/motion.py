@@ -23,6 +23,7 @@ from deftrack.core.transforms import make_transform, matrix_to_rotvec, rotvec_to
 
 #: A rotation of 1 rad counts like this many metres of travel when timing a move (see the module doc).
 ROT_EQUIV_M = 0.1
+_EYE3 = np.eye(3)
 
 
 def relative_rotvec(T0: np.ndarray, T1: np.ndarray) -> np.ndarray:
@@ -83,16 +84,17 @@ def sample_lines(T_from: np.ndarray, targets: list[np.ndarray], step_m: float, s
     k = np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n) + 1
     u = k / n[seg]
     # Rodrigues of u * w per sample, as rotvec_to_matrix (the identity below 1e-12 rad).
-    th = u * angle[seg]
-    axis = W[seg] / np.where(angle[seg] > 0, angle[seg], 1.0)[:, None]
+    angle_s, A_s = angle[seg], A[seg]
+    th = u * angle_s
+    axis = W[seg] / np.where(angle_s > 0, angle_s, 1.0)[:, None]
     K = np.zeros((len(seg), 3, 3))
     K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
     K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = axis[:, 2], -axis[:, 1], axis[:, 0]
-    Rs = np.eye(3) + np.sin(th)[:, None, None] * K + (1.0 - np.cos(th))[:, None, None] * (K @ K)
-    Rs[th < 1e-12] = np.eye(3)
+    Rs = _EYE3 + np.sin(th)[:, None, None] * K + (1.0 - np.cos(th))[:, None, None] * (K @ K)
+    Rs[th < 1e-12] = _EYE3
     T = np.zeros((len(seg), 4, 4))
-    T[:, :3, :3] = A[seg, :3, :3] @ Rs
-    T[:, :3, 3] = (1.0 - u)[:, None] * A[seg, :3, 3] + u[:, None] * Bm[seg, :3, 3]
+    T[:, :3, :3] = A_s[:, :3, :3] @ Rs
+    T[:, :3, 3] = (1.0 - u)[:, None] * A_s[:, :3, 3] + u[:, None] * Bm[seg, :3, 3]
     T[:, 3, 3] = 1.0
     return n.tolist(), dist[seg] * u, T
 
