@@ -10,7 +10,7 @@ import pytest
 from deftrack.core.transforms import make_transform, pose_vector_to_matrix, rotvec_to_matrix, transform_error
 from robot.config import TrajectoryConfig
 from robot.motion import interpolate_pose, sample_line
-from robot.trajectory import TrajectoryError, build_trajectory, resample_path
+from robot.trajectory import _SMOOTH_HALF_WIDTH, TrajectoryError, _tool_frames, build_trajectory, resample_path
 
 
 def _flat_line(n: int = 7, z: float = 0.04) -> tuple[np.ndarray, np.ndarray]:
@@ -159,3 +159,50 @@ def test_linear_move_samples() -> None:
     assert transform_error(samples[-1][1], T1) == pytest.approx((0.0, 0.0), abs=1e-9)
     # A pure rotation is sampled by angle.
     assert len(sample_line(T0, make_transform(rotvec_to_matrix([0.5, 0, 0]), T0[:3, 3]), 0.004, 0.05)) == 10
+
+
+def _noisy_arc(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, n)
+    P = np.column_stack([0.4 + 0.1 * t + 0.002 * rng.standard_normal(n), 0.05 * np.sin(3 * t),
+                         0.04 + 0.01 * t**2])
+    N = np.column_stack([0.1 * rng.standard_normal(n), 0.1 * rng.standard_normal(n), np.ones(n)])
+    return P, N
+
+
+def test_tool_frames_are_the_gradient_and_cross_product_of_numpy_exactly() -> None:
+    # The tool's x from the smoothed path direction and y = z x x are written out for speed; they must be
+    # numpy's np.gradient / moving average / np.cross to the bit, on paths of every length down to two points.
+    worst = 0.0
+    for n, seed in [(2, 1), (3, 2), (5, 3), (40, 4), (181, 5)]:
+        P, N = _noisy_arc(n, seed)
+        N = N / np.linalg.norm(N, axis=1)[:, None]
+        frames = _tool_frames(P, N, "path")
+        D = np.gradient(P, axis=0)
+        if len(D) >= 3:
+            k = np.arange(len(D))
+            band = (np.abs(k[:, None] - k[None, :]) <= _SMOOTH_HALF_WIDTH).astype(float)
+            D = (band @ D) / band.sum(axis=1)[:, None]
+        Z = -N
+        X = D - np.einsum("ij,ij->i", D, Z)[:, None] * Z
+        X = X / np.linalg.norm(X, axis=1)[:, None]
+        expected = np.stack([X, np.cross(Z, X), Z], axis=2)
+        worst = max(worst, float(np.abs(frames - expected).max()))
+    assert worst == 0.0
+
+
+def test_matrix_array_follows_the_poses() -> None:
+    P, N = _noisy_arc(60, 6)
+    traj = build_trajectory(P, N, TrajectoryConfig())
+    stacked = np.array(traj.matrices)
+    assert np.array_equal(traj.matrix_array(), stacked)
+    assert np.array_equal(traj.positions_m, stacked[:, :3, 3])
+    # A pose replaced by another array: the array is stacked anew from the poses as they are now.
+    T = traj.poses[3][1].copy()
+    T[:3, 3] += [0.01, 0.0, 0.0]
+    traj.poses[3] = (traj.poses[3][0], T)
+    assert np.array_equal(traj.matrix_array()[3], T)
+    assert np.array_equal(traj.positions_m[3], T[:3, 3])
+    # A pose changed in place shows in it too (the poses are views of it).
+    traj.poses[4][1][2, 3] += 0.002
+    assert traj.matrix_array()[4, 2, 3] == traj.poses[4][1][2, 3]
