@@ -320,17 +320,24 @@ def ik_walk(T_path: np.ndarray, start: int, q_prev: np.ndarray, d: np.ndarray, a
 def _joint_frames(q: np.ndarray, placements: np.ndarray, out: np.ndarray) -> None:
     """``out`` (J, 4, 4) := the frames of a chain's revolute-z joints in the base frame at joints ``q`` (J,)
     rad: joint k's frame is joint k-1's times its placement ``placements[k]`` (J, 4, 4) (Pinocchio's
-    ``jointPlacements[k + 1]``) times the turn Rz(q_k); its z axis through its origin is the joint's axis."""
-    T = np.eye(4)
+    ``jointPlacements[k + 1]``) times the turn Rz(q_k); its z axis through its origin is the joint's axis.
+    The products are :func:`_mul`'s arithmetic (the identity before joint 0), written on the arrays'
+    elements: taking views of them per product cost more than the product."""
     for k in range(q.shape[0]):
-        A = out[k]
-        _mul(T, placements[k], A)
+        for i in range(3):
+            if k == 0:
+                a0, a1, a2, a3 = 1.0 if i == 0 else 0.0, 1.0 if i == 1 else 0.0, 1.0 if i == 2 else 0.0, 0.0
+            else:
+                a0, a1, a2, a3 = out[k - 1, i, 0], out[k - 1, i, 1], out[k - 1, i, 2], out[k - 1, i, 3]
+            for j in range(4):
+                v = a0 * placements[k, 0, j] + a1 * placements[k, 1, j] + a2 * placements[k, 2, j]
+                out[k, i, j] = v + a3 if j == 3 else v
+        out[k, 3, 0], out[k, 3, 1], out[k, 3, 2], out[k, 3, 3] = 0.0, 0.0, 0.0, 1.0
         c, s = math.cos(q[k]), math.sin(q[k])
         for i in range(3):
-            x, y = A[i, 0], A[i, 1]
-            A[i, 0] = c * x + s * y
-            A[i, 1] = c * y - s * x
-        T = A
+            x, y = out[k, i, 0], out[k, i, 1]
+            out[k, i, 0] = c * x + s * y
+            out[k, i, 1] = c * y - s * x
 
 
 @numba.njit(cache=True, nogil=True)
@@ -353,11 +360,11 @@ def path_bounds(Q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, p
         for k in range(6):
             D[k] = abs(Q[r + 1, k] - Q[r, k])
         for g in range(G):
-            Fb = F[part_joint[g] - 1]
-            c = part_centre[g]
-            p0 = Fb[0, 0] * c[0] + Fb[0, 1] * c[1] + Fb[0, 2] * c[2] + Fb[0, 3]
-            p1 = Fb[1, 0] * c[0] + Fb[1, 1] * c[1] + Fb[1, 2] * c[2] + Fb[1, 3]
-            p2 = Fb[2, 0] * c[0] + Fb[2, 1] * c[1] + Fb[2, 2] * c[2] + Fb[2, 3]
+            b = part_joint[g] - 1
+            c0, c1, c2 = part_centre[g, 0], part_centre[g, 1], part_centre[g, 2]
+            p0 = F[b, 0, 0] * c0 + F[b, 0, 1] * c1 + F[b, 0, 2] * c2 + F[b, 0, 3]
+            p1 = F[b, 1, 0] * c0 + F[b, 1, 1] * c1 + F[b, 1, 2] * c2 + F[b, 1, 3]
+            p2 = F[b, 2, 0] * c0 + F[b, 2, 1] * c1 + F[b, 2, 2] * c2 + F[b, 2, 3]
             old = 0.0
             new = 0.0
             after = 0.0
@@ -420,12 +427,14 @@ def move_bounds(Q_knots: np.ndarray, F_knots: np.ndarray, T_flange: np.ndarray, 
     piece = path_bounds(Q, placements, part_joint, part_centre, part_radius, joints, lever)
     if linear:
         for r in range(m - 1):
-            A, B = T_flange[r], T_flange[r + 1]
-            dx, dy, dz = B[0, 3] - A[0, 3], B[1, 3] - A[1, 3], B[2, 3] - A[2, 3]
+            dx = T_flange[r + 1, 0, 3] - T_flange[r, 0, 3]
+            dy = T_flange[r + 1, 1, 3] - T_flange[r, 1, 3]
+            dz = T_flange[r + 1, 2, 3] - T_flange[r, 2, 3]
             travel = math.sqrt(dx * dx + dy * dy + dz * dz)
             tr = 0.0
             for i in range(3):
-                tr += A[0, i] * B[0, i] + A[1, i] * B[1, i] + A[2, i] * B[2, i]
+                tr += (T_flange[r, 0, i] * T_flange[r + 1, 0, i] + T_flange[r, 1, i] * T_flange[r + 1, 1, i]
+                       + T_flange[r, 2, i] * T_flange[r + 1, 2, i])
             turn = math.acos(min(1.0, max(-1.0, 0.5 * (tr - 1.0))))
             for f in range(flange_groups.shape[0]):
                 g = flange_groups[f]
@@ -487,81 +496,84 @@ def _seg_seg(S: np.ndarray) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _local_gap(h: np.ndarray, k: int, half: float, radius: float, cylinder: bool, x: np.ndarray) -> None:
-    """``x`` (3,) := the vector from the nearest point of a shape centred at its frame's origin to the point
-    ``x`` (its frame): a box of half extents ``h`` (3,), or (``cylinder``) a cylinder of ``radius`` and
-    half-length ``half`` along axis ``k``."""
+def _local_gap(h: np.ndarray, p: int, k: int, half: float, radius: float, cylinder: bool, S: np.ndarray) -> None:
+    """``S[5]`` (3,) := the vector from the nearest point of a shape centred at its frame's origin to the
+    point ``S[5]`` (its frame): a box of half extents ``h[p]`` (3,), or (``cylinder``) a cylinder of
+    ``radius`` and half-length ``half`` along axis ``k``."""
     if not cylinder:
         for i in range(3):
-            x[i] = x[i] - min(h[i], max(-h[i], x[i]))
+            S[5, i] = S[5, i] - min(h[p, i], max(-h[p, i], S[5, i]))
         return
     i, j = (k + 1) % 3, (k + 2) % 3
-    x[k] = x[k] - min(half, max(-half, x[k]))
-    rho = math.sqrt(x[i] * x[i] + x[j] * x[j])
+    S[5, k] = S[5, k] - min(half, max(-half, S[5, k]))
+    rho = math.sqrt(S[5, i] * S[5, i] + S[5, j] * S[5, j])
     scale = max(0.0, rho - radius) / rho if rho > 0.0 else 0.0
-    x[i] *= scale
-    x[j] *= scale
+    S[5, i] *= scale
+    S[5, j] *= scale
 
 
 @numba.njit(cache=True, nogil=True)
-def _gap2_at(h: np.ndarray, k: int, half: float, radius: float, cylinder: bool, s: float, S: np.ndarray) -> float:
+def _gap2_at(h: np.ndarray, p: int, k: int, half: float, radius: float, cylinder: bool, s: float,
+             S: np.ndarray) -> float:
     """Squared distance from the point ``S[6] + s (S[7] - S[6])`` (the shape's frame) to the shape of
     :func:`_local_gap`; the vector to it left in ``S[5]``."""
     for i in range(3):
         S[5, i] = S[6, i] + s * (S[7, i] - S[6, i])
-    _local_gap(h, k, half, radius, cylinder, S[5])
+    _local_gap(h, p, k, half, radius, cylinder, S)
     return S[5, 0] * S[5, 0] + S[5, 1] * S[5, 1] + S[5, 2] * S[5, 2]
 
 
 @numba.njit(cache=True, nogil=True)
-def _seg_shape_direction(W: np.ndarray, h: np.ndarray, k: int, half: float, radius: float, cylinder: bool,
+def _seg_shape_direction(W: np.ndarray, p: int, h: np.ndarray, k: int, half: float, radius: float, cylinder: bool,
                          S: np.ndarray) -> bool:
-    """The unit direction (base frame, into ``S[4]``) from the shape of :func:`_local_gap` at the pose ``W``
-    (4, 4) to the segment ``S[0]``-``S[1]`` (base frame), through the segment's point nearest the shape (a
-    golden-section search on the squared distance, convex along the segment, and its two ends); False
-    where that point is in the shape (no direction separates them)."""
+    """The unit direction (base frame, into ``S[4]``) from the shape of :func:`_local_gap` (part ``p``'s
+    half extents ``h[p]``) at the pose ``W[p]`` (4, 4) to the segment ``S[0]``-``S[1]`` (base frame), through
+    the segment's point nearest the shape (a golden-section search on the squared distance, convex along the
+    segment, and its two ends); False where that point is in the shape (no direction separates them)."""
     for i in range(3):
-        S[6, i] = W[0, i] * (S[0, 0] - W[0, 3]) + W[1, i] * (S[0, 1] - W[1, 3]) + W[2, i] * (S[0, 2] - W[2, 3])
-        S[7, i] = W[0, i] * (S[1, 0] - W[0, 3]) + W[1, i] * (S[1, 1] - W[1, 3]) + W[2, i] * (S[1, 2] - W[2, 3])
+        S[6, i] = (W[p, 0, i] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, i] * (S[0, 1] - W[p, 1, 3])
+                   + W[p, 2, i] * (S[0, 2] - W[p, 2, 3]))
+        S[7, i] = (W[p, 0, i] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, i] * (S[1, 1] - W[p, 1, 3])
+                   + W[p, 2, i] * (S[1, 2] - W[p, 2, 3]))
     inv_phi = 0.6180339887498949
     lo, hi = 0.0, 1.0
     x1, x2 = hi - inv_phi, inv_phi
-    f1, f2 = _gap2_at(h, k, half, radius, cylinder, x1, S), _gap2_at(h, k, half, radius, cylinder, x2, S)
+    f1, f2 = _gap2_at(h, p, k, half, radius, cylinder, x1, S), _gap2_at(h, p, k, half, radius, cylinder, x2, S)
     for _ in range(_GOLDEN_STEPS):
         if f1 <= f2:
             hi, x2, f2 = x2, x1, f1
             x1 = hi - inv_phi * (hi - lo)
-            f1 = _gap2_at(h, k, half, radius, cylinder, x1, S)
+            f1 = _gap2_at(h, p, k, half, radius, cylinder, x1, S)
         else:
             lo, x1, f1 = x1, x2, f2
             x2 = lo + inv_phi * (hi - lo)
-            f2 = _gap2_at(h, k, half, radius, cylinder, x2, S)
+            f2 = _gap2_at(h, p, k, half, radius, cylinder, x2, S)
     s, best = (x1, f1) if f1 <= f2 else (x2, f2)
     for s_end in (0.0, 1.0):
-        g = _gap2_at(h, k, half, radius, cylinder, s_end, S)
+        g = _gap2_at(h, p, k, half, radius, cylinder, s_end, S)
         if g < best:
             s, best = s_end, g
     if best < 1e-24:
         return False
-    _gap2_at(h, k, half, radius, cylinder, s, S)
+    _gap2_at(h, p, k, half, radius, cylinder, s, S)
     norm = math.sqrt(best)
     for j in range(3):
-        S[4, j] = (W[j, 0] * S[5, 0] + W[j, 1] * S[5, 1] + W[j, 2] * S[5, 2]) / norm
+        S[4, j] = (W[p, j, 0] * S[5, 0] + W[p, j, 1] * S[5, 1] + W[p, j, 2] * S[5, 2]) / norm
     return True
 
 
 @numba.njit(cache=True, nogil=True)
-def _extent(Wp: np.ndarray, k: int, half: float, radius: float, h: np.ndarray, kind: int,
+def _extent(W: np.ndarray, p: int, k: int, half: float, radius: float, h: np.ndarray, kind: int,
             n0: float, n1: float, n2: float) -> float:
-    """How far the part at the pose ``Wp`` (4, 4) reaches from its centre along the unit direction n (m):
-    a capsule's segment (half-length ``half`` along local axis ``k``) plus its radius, a cylinder's plus its
-    end disc's, a box's half extents ``h`` (3,) along its axes."""
+    """How far part ``p`` at the pose ``W[p]`` (4, 4) reaches from its centre along the unit direction n
+    (m): a capsule's segment (half-length ``half`` along local axis ``k``) plus its radius, a cylinder's plus
+    its end disc's, a box's half extents ``h[p]`` (3,) along its axes."""
     if kind == BOX:
         e = 0.0
         for i in range(3):
-            e += h[i] * abs(n0 * Wp[0, i] + n1 * Wp[1, i] + n2 * Wp[2, i])
+            e += h[p, i] * abs(n0 * W[p, 0, i] + n1 * W[p, 1, i] + n2 * W[p, 2, i])
         return e
-    nu = abs(n0 * Wp[0, k] + n1 * Wp[1, k] + n2 * Wp[2, k])
+    nu = abs(n0 * W[p, 0, k] + n1 * W[p, 1, k] + n2 * W[p, 2, k])
     # A cylinder's farthest point is on its end's rim, a capsule's on its end sphere.
     return half * nu + radius * (math.sqrt(max(0.0, 1.0 - nu * nu)) if kind == CYLINDER else 1.0)
 
@@ -571,11 +583,10 @@ def _gap(a: int, b: int, W: np.ndarray, kind: np.ndarray, axis: np.ndarray, half
          h: np.ndarray, n0: float, n1: float, n2: float) -> float:
     """The gap (m) between parts ``a`` and ``b`` projected on the unit direction n (pointing from b to a): a
     lower bound of their distance for any n (the separating-plane argument)."""
-    Wa, Wb = W[a], W[b]
-    ca = n0 * Wa[0, 3] + n1 * Wa[1, 3] + n2 * Wa[2, 3]
-    cb = n0 * Wb[0, 3] + n1 * Wb[1, 3] + n2 * Wb[2, 3]
-    return (ca - _extent(Wa, axis[a], half[a], radius[a], h[a], kind[a], n0, n1, n2)
-            - cb - _extent(Wb, axis[b], half[b], radius[b], h[b], kind[b], n0, n1, n2))
+    ca = n0 * W[a, 0, 3] + n1 * W[a, 1, 3] + n2 * W[a, 2, 3]
+    cb = n0 * W[b, 0, 3] + n1 * W[b, 1, 3] + n2 * W[b, 2, 3]
+    return (ca - _extent(W, a, axis[a], half[a], radius[a], h, kind[a], n0, n1, n2)
+            - cb - _extent(W, b, axis[b], half[b], radius[b], h, kind[b], n0, n1, n2))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -584,21 +595,28 @@ def part_poses(q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, pa
     """``out`` (P, 4, 4) := every part's pose in the base frame at joints ``q`` (6,) rad: its joint's frame
     (:func:`_joint_frames`, into ``F`` (6, 4, 4); joint 0 the base) times ``part_T`` (P, 4, 4)."""
     _joint_frames(q, placements, F)
+    # :func:`_mul`'s arithmetic on the arrays' elements (views of them per part cost more than the product).
     for p in range(part_joint.shape[0]):
-        j = part_joint[p]
-        if j == 0:
-            out[p] = part_T[p]
-        else:
-            _mul(F[j - 1], part_T[p], out[p])
+        j = part_joint[p] - 1
+        if j < 0:
+            for a in range(4):
+                for b in range(4):
+                    out[p, a, b] = part_T[p, a, b]
+            continue
+        for a in range(3):
+            for b in range(4):
+                v = F[j, a, 0] * part_T[p, 0, b] + F[j, a, 1] * part_T[p, 1, b] + F[j, a, 2] * part_T[p, 2, b]
+                out[p, a, b] = v + F[j, a, 3] if b == 3 else v
+        out[p, 3, 0], out[p, 3, 1], out[p, 3, 2], out[p, 3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
 @numba.njit(cache=True, nogil=True)
-def _segment_ends(Wp: np.ndarray, k: int, half: float, S: np.ndarray, row: int) -> None:
+def _segment_ends(W: np.ndarray, p: int, k: int, half: float, S: np.ndarray, row: int) -> None:
     """``S[row]``, ``S[row + 1]`` := the ends of the segment of half-length ``half`` along the local axis
-    ``k`` of the pose ``Wp`` (4, 4)."""
+    ``k`` of the pose ``W[p]`` (4, 4)."""
     for i in range(3):
-        S[row, i] = Wp[i, 3] - half * Wp[i, k]
-        S[row + 1, i] = Wp[i, 3] + half * Wp[i, k]
+        S[row, i] = W[p, i, 3] - half * W[p, i, k]
+        S[row + 1, i] = W[p, i, 3] + half * W[p, i, k]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -619,30 +637,29 @@ def pair_lower_bound(a: int, b: int, W: np.ndarray, kind: np.ndarray, axis: np.n
     ka, kb = kind[a], kind[b]
     if ka == HALFSPACE or kb == HALFSPACE:
         H, X = (a, b) if ka == HALFSPACE else (b, a)
-        Wh, Wx = W[H], W[X]
-        n0, n1, n2 = Wh[0, 2], Wh[1, 2], Wh[2, 2]
-        top = n0 * Wh[0, 3] + n1 * Wh[1, 3] + n2 * Wh[2, 3] + h[H, 2]
-        low = (n0 * Wx[0, 3] + n1 * Wx[1, 3] + n2 * Wx[2, 3]
-               - _extent(Wx, axis[X], half[X], radius[X], h[X], kind[X], n0, n1, n2))
+        n0, n1, n2 = W[H, 0, 2], W[H, 1, 2], W[H, 2, 2]
+        top = n0 * W[H, 0, 3] + n1 * W[H, 1, 3] + n2 * W[H, 2, 3] + h[H, 2]
+        low = (n0 * W[X, 0, 3] + n1 * W[X, 1, 3] + n2 * W[X, 2, 3]
+               - _extent(W, X, axis[X], half[X], radius[X], h, kind[X], n0, n1, n2))
         return low - top - _LB_SLACK_M
     if ka == BOX or kb == BOX:
         if ka == BOX and (kb != BOX or radius[a] >= radius[b]):
             Bx, X = a, b
         else:
             Bx, X = b, a
-        _segment_ends(W[X], axis[X], half[X], S, 0)
-        if not _seg_shape_direction(W[Bx], h[Bx], 0, 0.0, 0.0, False, S):
+        _segment_ends(W, X, axis[X], half[X], S, 0)
+        if not _seg_shape_direction(W, Bx, h, 0, 0.0, 0.0, False, S):
             return -np.inf
         return _gap(X, Bx, W, kind, axis, half, radius, h, S[4, 0], S[4, 1], S[4, 2]) - _LB_SLACK_M
-    _segment_ends(W[a], axis[a], half[a], S, 0)
-    _segment_ends(W[b], axis[b], half[b], S, 2)
+    _segment_ends(W, a, axis[a], half[a], S, 0)
+    _segment_ends(W, b, axis[b], half[b], S, 2)
     dist = _seg_seg(S)
     lb = dist - radius[a] - radius[b]
     if ka == CYLINDER or kb == CYLINDER:
         # The direction from the cylinder itself (its flat ends, its rim) to the other part's segment.
         Cy, X = (a, b) if ka == CYLINDER else (b, a)
-        _segment_ends(W[X], axis[X], half[X], S, 0)
-        if _seg_shape_direction(W[Cy], h[Cy], axis[Cy], half[Cy], radius[Cy], True, S):
+        _segment_ends(W, X, axis[X], half[X], S, 0)
+        if _seg_shape_direction(W, Cy, h, axis[Cy], half[Cy], radius[Cy], True, S):
             lb = max(lb, _gap(X, Cy, W, kind, axis, half, radius, h, S[4, 0], S[4, 1], S[4, 2]))
     return lb - _LB_SLACK_M
 
