@@ -31,39 +31,39 @@ _EXACT = 1e-10
 SOLVED, NO_SOLUTION, DOUBTFUL, NOT_REACHED = 0, 1, 2, 3
 
 
+# The 4x4 helpers work on stacks of transforms by index (``W[w]``), never on views of them: in the IK's
+# closed form a view per product cost more than the product.
 @numba.njit(cache=True, nogil=True)
-def _dh(d: float, a: float, ca: float, sa: float, q: float, T: np.ndarray) -> np.ndarray:
-    """``T`` (4, 4) := ``Rz(q) Tz(d) Tx(a) Rx(alpha)`` (as :func:`robot.models.dh_transform`), ``ca``, ``sa``
-    the cosine and sine of alpha; returns ``T``."""
+def _dh(d: float, a: float, ca: float, sa: float, q: float, W: np.ndarray, w: int) -> None:
+    """``W[w]`` (4, 4) := ``Rz(q) Tz(d) Tx(a) Rx(alpha)`` (as :func:`robot.models.dh_transform`), ``ca``,
+    ``sa`` the cosine and sine of alpha."""
     cq, sq = math.cos(q), math.sin(q)
-    T[0, 0], T[0, 1], T[0, 2], T[0, 3] = cq, -sq * ca, sq * sa, a * cq
-    T[1, 0], T[1, 1], T[1, 2], T[1, 3] = sq, cq * ca, -cq * sa, a * sq
-    T[2, 0], T[2, 1], T[2, 2], T[2, 3] = 0.0, sa, ca, d
-    T[3, 0], T[3, 1], T[3, 2], T[3, 3] = 0.0, 0.0, 0.0, 1.0
-    return T
+    W[w, 0, 0], W[w, 0, 1], W[w, 0, 2], W[w, 0, 3] = cq, -sq * ca, sq * sa, a * cq
+    W[w, 1, 0], W[w, 1, 1], W[w, 1, 2], W[w, 1, 3] = sq, cq * ca, -cq * sa, a * sq
+    W[w, 2, 0], W[w, 2, 1], W[w, 2, 2], W[w, 2, 3] = 0.0, sa, ca, d
+    W[w, 3, 0], W[w, 3, 1], W[w, 3, 2], W[w, 3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
 @numba.njit(cache=True, nogil=True)
-def _mul(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """``C`` (4, 4) := ``A @ B`` for rigid transforms (last rows [0 0 0 1]); ``C`` is neither; returns it."""
+def _mul(A: np.ndarray, ia: int, B: np.ndarray, ib: int, C: np.ndarray, ic: int) -> None:
+    """``C[ic]`` (4, 4) := ``A[ia] @ B[ib]`` for rigid transforms (last rows [0 0 0 1]); ``C[ic]`` is
+    neither of them."""
     for i in range(3):
         for j in range(4):
-            s = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-            C[i, j] = s + A[i, 3] if j == 3 else s
-    C[3, 0], C[3, 1], C[3, 2], C[3, 3] = 0.0, 0.0, 0.0, 1.0
-    return C
+            s = A[ia, i, 0] * B[ib, 0, j] + A[ia, i, 1] * B[ib, 1, j] + A[ia, i, 2] * B[ib, 2, j]
+            C[ic, i, j] = s + A[ia, i, 3] if j == 3 else s
+    C[ic, 3, 0], C[ic, 3, 1], C[ic, 3, 2], C[ic, 3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
 @numba.njit(cache=True, nogil=True)
-def _inv(T: np.ndarray, Ti: np.ndarray) -> np.ndarray:
-    """``Ti`` (4, 4) := the inverse of the rigid transform ``T`` (not ``Ti``); returns ``Ti``."""
+def _inv(T: np.ndarray, it: int, Ti: np.ndarray, ii: int) -> None:
+    """``Ti[ii]`` (4, 4) := the inverse of the rigid transform ``T[it]`` (not ``Ti[ii]``)."""
     for i in range(3):
         for j in range(3):
-            Ti[i, j] = T[j, i]
+            Ti[ii, i, j] = T[it, j, i]
     for i in range(3):
-        Ti[i, 3] = -(T[0, i] * T[0, 3] + T[1, i] * T[1, 3] + T[2, i] * T[2, 3])
-    Ti[3, 0], Ti[3, 1], Ti[3, 2], Ti[3, 3] = 0.0, 0.0, 0.0, 1.0
-    return Ti
+        Ti[ii, i, 3] = -(T[it, 0, i] * T[it, 0, 3] + T[it, 1, i] * T[it, 1, 3] + T[it, 2, i] * T[it, 2, 3])
+    Ti[ii, 3, 0], Ti[ii, 3, 1], Ti[ii, 3, 2], Ti[ii, 3, 3] = 0.0, 0.0, 0.0, 1.0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -157,19 +157,20 @@ def nearest_turns(Q: np.ndarray, q_seed: np.ndarray, q_min: np.ndarray, q_max: n
 
 
 @numba.njit(cache=True, nogil=True)
-def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, sa: np.ndarray, q6_default: float,
+def closed_form(d: np.ndarray, a: np.ndarray, ca: np.ndarray, sa: np.ndarray, q6_default: float,
                 Q: np.ndarray, valid: np.ndarray, W: np.ndarray) -> bool:
-    """The up to 8 closed-form solutions for one flange pose ``T06`` (4, 4), written into ``Q`` (8, 6) rad
-    (angles in (-pi, pi], branches in the order shoulder +-, wrist +-, elbow +-) with ``valid`` (8,) saying
-    which exist; returns whether a candidate sits at a wrist singularity (q6 then ``q6_default``).
-    ``ca``, ``sa`` (6,) are the cosines and sines of alpha, ``W`` (10, 4, 4) scratch (no allocation per
-    pose)."""
+    """The up to 8 closed-form solutions for one flange pose ``T06`` = ``W[9]`` (4, 4), written into ``Q``
+    (8, 6) rad (angles in (-pi, pi], branches in the order shoulder +-, wrist +-, elbow +-) with ``valid``
+    (8,) saying which exist; returns whether a candidate sits at a wrist singularity (q6 then
+    ``q6_default``). ``ca``, ``sa`` (6,) are the cosines and sines of alpha, ``W[0:9]`` scratch (no
+    allocation per pose)."""
     d4, d6 = d[3], d[5]
     a2, a3 = a[1], a[2]
     for c in range(8):
         valid[c] = False
-    p0, p1 = T06[0, 3], T06[1, 3]
-    p05x, p05y = p0 - d6 * T06[0, 2], p1 - d6 * T06[1, 2]
+    T06 = 9
+    p0, p1 = W[T06, 0, 3], W[T06, 1, 3]
+    p05x, p05y = p0 - d6 * W[T06, 0, 2], p1 - d6 * W[T06, 1, 2]
     r05 = math.hypot(p05x, p05y)
     if r05 < abs(d4) - 1e-12:
         return False
@@ -183,7 +184,8 @@ def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, s
         c5 = (p0 * sn1 - p1 * c1 - d4) / d6
         ok1 = abs(c5) <= 1.0 + 1e-9
         c5 = min(1.0, max(-1.0, c5))
-        T01i = _inv(_dh(d[0], a[0], ca[0], sa[0], q1, W[0]), W[1])
+        _dh(d[0], a[0], ca[0], sa[0], q1, W, 0)
+        _inv(W, 0, W, 1)  # T01^-1 in W[1]
         for s5 in (1.0, -1.0):
             q5 = s5 * math.acos(c5)
             sin5 = math.sin(q5)
@@ -192,11 +194,15 @@ def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, s
                 q6 = q6_default
             else:
                 # Rows of T60 = T06^-1: its rotation is T06's transposed.
-                q6 = math.atan2((-T06[0, 1] * sn1 + T06[1, 1] * c1) / sin5, (T06[0, 0] * sn1 - T06[1, 0] * c1) / sin5)
-            T46 = _mul(_dh(d[4], a[4], ca[4], sa[4], q5, W[2]), _dh(d[5], a[5], ca[5], sa[5], q6, W[3]), W[4])
-            T56i = _inv(T46, W[5])
-            T14 = _mul(_mul(T01i, T06, W[6]), T56i, W[7])
-            p14x, p14y = T14[0, 3], T14[1, 3]
+                q6 = math.atan2((-W[T06, 0, 1] * sn1 + W[T06, 1, 1] * c1) / sin5,
+                                (W[T06, 0, 0] * sn1 - W[T06, 1, 0] * c1) / sin5)
+            _dh(d[4], a[4], ca[4], sa[4], q5, W, 2)
+            _dh(d[5], a[5], ca[5], sa[5], q6, W, 3)
+            _mul(W, 2, W, 3, W, 4)  # T46
+            _inv(W, 4, W, 5)  # T46^-1
+            _mul(W, 1, W, T06, W, 6)
+            _mul(W, 6, W, 5, W, 7)  # T14 in W[7]
+            p14x, p14y = W[7, 0, 3], W[7, 1, 3]
             r14 = math.hypot(p14x, p14y)
             c3 = (r14 * r14 - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
             ok2 = ok1 and abs(c3) <= 1.0 + 1e-9 and r14 >= 1e-12
@@ -204,9 +210,12 @@ def closed_form(T06: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, s
             for s3 in (1.0, -1.0):
                 q3 = s3 * math.acos(c3)
                 q2 = math.atan2(p14y, p14x) - math.atan2(a3 * math.sin(q3), a2 + a3 * math.cos(q3))
-                T13 = _mul(_dh(d[1], a[1], ca[1], sa[1], q2, W[2]), _dh(d[2], a[2], ca[2], sa[2], q3, W[3]), W[4])
-                T34 = _mul(_inv(T13, W[5]), T14, W[8])
-                q4 = math.atan2(T34[1, 0], T34[0, 0])
+                _dh(d[1], a[1], ca[1], sa[1], q2, W, 2)
+                _dh(d[2], a[2], ca[2], sa[2], q3, W, 3)
+                _mul(W, 2, W, 3, W, 4)  # T13
+                _inv(W, 4, W, 5)
+                _mul(W, 5, W, 7, W, 8)  # T34
+                q4 = math.atan2(W[8, 1, 0], W[8, 0, 0])
                 Q[col, 0], Q[col, 1], Q[col, 2] = _wrap(q1), _wrap(q2), _wrap(q3)
                 Q[col, 3], Q[col, 4], Q[col, 5] = _wrap(q4), _wrap(q5), _wrap(q6)
                 valid[col] = ok2
@@ -231,7 +240,14 @@ def _solutions(T_base_tcp: np.ndarray, q6_default: float, d: np.ndarray, a: np.n
     (8, 6) rad, ``valid`` (8,)) and ``exact`` (8,): which of them reproduce the pose by FK to 1e-10 m and
     1e-10 rad. Returns whether a candidate sits at a wrist singularity. ``W`` (10, 4, 4) and ``F``
     (8, 4, 4) are scratch."""
-    singular = closed_form(_mul(T_base_tcp, T_tcp_flange, W[9]), d, a, ca, sa, q6_default, Q, valid, W)
+    # T06 = T_base_tcp @ T_tcp_flange into W[9] (_mul's arithmetic).
+    for i in range(3):
+        for j in range(4):
+            v = (T_base_tcp[i, 0] * T_tcp_flange[0, j] + T_base_tcp[i, 1] * T_tcp_flange[1, j]
+                 + T_base_tcp[i, 2] * T_tcp_flange[2, j])
+            W[9, i, j] = v + T_base_tcp[i, 3] if j == 3 else v
+    W[9, 3, 0], W[9, 3, 1], W[9, 3, 2], W[9, 3, 3] = 0.0, 0.0, 0.0, 1.0
+    singular = closed_form(d, a, ca, sa, q6_default, Q, valid, W)
     _fk_rows(Q, d, a, ca, sa, T_flange_tcp, F)
     T = T_base_tcp
     for c in range(8):
