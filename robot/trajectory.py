@@ -175,9 +175,9 @@ def smooth_normals(s_in_m: np.ndarray, normals: np.ndarray, s_out_m: np.ndarray,
     unbiased on a curved surface, where a plain average would lean towards the interior."""
     ds = s_out_m[:, None] - s_in_m[None, :]
     W = np.exp(-0.5 * (ds / sigma_m) ** 2) * (np.abs(ds) <= 3.0 * sigma_m)
-    if np.any(W.sum(axis=1) <= 0):
-        raise TrajectoryError(f"normals: smoothing window {sigma_m} m has no samples at some path points")
     sw = W.sum(axis=1)
+    if np.any(sw <= 0):
+        raise TrajectoryError(f"normals: smoothing window {sigma_m} m has no samples at some path points")
     mean_d = (W * ds).sum(axis=1) / sw
     dev = ds - mean_d[:, None]
     var_d = (W * dev**2).sum(axis=1) / sw
