@@ -8,6 +8,7 @@ follows the path direction (a blade along the cut) or the base x / y axis, proje
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -44,6 +45,9 @@ class Trajectory:
     normals_base: np.ndarray
     depth_m: float
     cfg: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    #: The (K, 4, 4) array the poses' matrices were cut from (views of it) and those views, for
+    #: :meth:`matrix_array`; None: the poses are arrays of their own.
+    stacked: tuple[np.ndarray, tuple[np.ndarray, ...]] | None = field(default=None, repr=False, compare=False)
 
     @property
     def names(self) -> list[str]:
@@ -53,10 +57,20 @@ class Trajectory:
     def matrices(self) -> list[np.ndarray]:
         return [T for _, T in self.poses]
 
+    def matrix_array(self) -> np.ndarray:
+        """(K, 4, 4) float the poses' matrices as one array, not to be written: the array they are views of
+        while the poses are still those views (a pose changed in place shows in it), else stacked anew."""
+        mats = self.matrices
+        if self.stacked is not None:
+            array, views = self.stacked
+            if len(views) == len(mats) and all(a is b for a, b in zip(mats, views, strict=True)):
+                return array
+        return np.asarray(mats, dtype=float).reshape(-1, 4, 4)
+
     @property
     def positions_m(self) -> np.ndarray:
         """(K, 3) TCP positions of all poses, base frame."""
-        return np.array([T[:3, 3] for _, T in self.poses])
+        return self.matrix_array()[:, :3, 3].copy()
 
     @property
     def path_length_m(self) -> float:
@@ -106,10 +120,20 @@ def _smooth(V: np.ndarray, half_width: int) -> np.ndarray:
     """Moving average along the rows, window shrinking at the ends (keeps the end values meaningful)."""
     if half_width <= 0 or len(V) < 3:
         return V.copy()
+    band, rows = _band(len(V), half_width)
+    return (band @ V) / rows
+
+
+@functools.lru_cache(maxsize=16)
+def _band(n: int, half_width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, n) the moving average's band (row i: 1 at rows i - half_width .. i + half_width that exist) and
+    (n, 1) its row sums; read only, made once per size (the same few path lengths come again and again)."""
     # Row i averages rows i - half_width .. i + half_width that exist: one banded sum for all rows.
-    k = np.arange(len(V))
+    k = np.arange(n)
     band = (np.abs(k[:, None] - k[None, :]) <= half_width).astype(float)
-    return (band @ V) / band.sum(axis=1)[:, None]
+    rows = band.sum(axis=1)[:, None]
+    band.flags.writeable = rows.flags.writeable = False
+    return band, rows
 
 
 def _arc_length(P: np.ndarray) -> np.ndarray:
@@ -136,7 +160,8 @@ def _resample_points(points_m: np.ndarray, spacing_m: float
     P = points_m[keep]
     if len(P) < 2:
         raise TrajectoryError("path: needs at least 2 distinct points")
-    s = _arc_length(P)
+    # No repeats (the usual case): the steps just measured are the kept points' steps.
+    s = np.concatenate([[0.0], np.cumsum(step)]) if len(P) == len(points_m) else _arc_length(P)
     length = float(s[-1])
     m = max(2, math.ceil(length / spacing_m - 1e-9) + 1)
     s_new = np.linspace(0.0, length, m)
@@ -150,9 +175,9 @@ def smooth_normals(s_in_m: np.ndarray, normals: np.ndarray, s_out_m: np.ndarray,
     unbiased on a curved surface, where a plain average would lean towards the interior."""
     ds = s_out_m[:, None] - s_in_m[None, :]
     W = np.exp(-0.5 * (ds / sigma_m) ** 2) * (np.abs(ds) <= 3.0 * sigma_m)
-    if np.any(W.sum(axis=1) <= 0):
-        raise TrajectoryError(f"normals: smoothing window {sigma_m} m has no samples at some path points")
     sw = W.sum(axis=1)
+    if np.any(sw <= 0):
+        raise TrajectoryError(f"normals: smoothing window {sigma_m} m has no samples at some path points")
     mean_d = (W * ds).sum(axis=1) / sw
     dev = ds - mean_d[:, None]
     var_d = (W * dev**2).sum(axis=1) / sw
@@ -169,7 +194,11 @@ def _tool_frames(P: np.ndarray, N: np.ndarray, tool_x: str) -> np.ndarray:
     """(M, 3, 3) rotations, one per point: z = -normal, x from the path direction or a base axis."""
     Z = -N
     if tool_x == "path":
-        D = np.gradient(P, axis=0)
+        # np.gradient along the rows (central differences, one-sided at the ends), written out: the same
+        # arithmetic without its general-purpose set-up.
+        D = np.empty_like(P)
+        D[1:-1] = (P[2:] - P[:-2]) / 2.0
+        D[0], D[-1] = P[1] - P[0], P[-1] - P[-2]
         D = _smooth(D, _SMOOTH_HALF_WIDTH)
     else:
         axis = np.array([1.0, 0.0, 0.0]) if tool_x == "base_x" else np.array([0.0, 1.0, 0.0])
@@ -183,7 +212,8 @@ def _tool_frames(P: np.ndarray, N: np.ndarray, tool_x: str) -> np.ndarray:
             f"trajectory.tool_x={tool_x!r}: {what} is parallel to the surface normal at path point {i}; "
             f"no tool x axis can be made")
     X = X / nx[:, None]
-    Y = np.cross(Z, X)
+    # Z x X, component by component as np.cross computes it.
+    Y = Z[:, [1, 2, 0]] * X[:, [2, 0, 1]] - Z[:, [2, 0, 1]] * X[:, [1, 2, 0]]
     return np.stack([X, Y, Z], axis=2)
 
 
@@ -226,4 +256,5 @@ def build_trajectory(path_base_m: np.ndarray, normals_base: np.ndarray, cfg: Tra
     T[-1, :3, 3] = P[-1] + cfg.approach_height_m * N[-1]
     names = ["approach", "start", *["path"] * (n - 2), "end", "retreat"]
     poses = list(zip(names, T, strict=True))
-    return Trajectory(task=task, poses=poses, path_surface_m=P, normals_base=N, depth_m=depth_m, cfg=cfg)
+    return Trajectory(task=task, poses=poses, path_surface_m=P, normals_base=N, depth_m=depth_m, cfg=cfg,
+                      stacked=(T, tuple(M for _, M in poses)))
