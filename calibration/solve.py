@@ -310,20 +310,26 @@ class _Context:
     #: Per refinement, what its leave-one-out folds share (:class:`calibration.solvers.FoldStart`); a
     #: refinement without one has every fold fail.
     fold_starts: dict[str, FoldStart] = field(default_factory=dict)
+    n_images: int = 0
 
 
-def _solve_fold(name: str, obs: list[Observation], i: int, ctx: _Context) -> tuple[np.ndarray, np.ndarray]:
-    """(X, Y) of method ``name`` on ``obs`` without image i. A refinement starts from its full solution (the
-    joint refinement keeps the noise model the full solve fitted, a property of the robot and camera, not of
-    one image: its fold is one weighted solve; the pixel refinement starts from the corner noise it fitted)."""
-    if name in REFINEMENTS:
-        start = ctx.fold_starts.get(name)
-        if start is None:
-            raise CalibrationError(f"{name}: the noise model became singular (degenerate views)")
-        if name == REFINED:
-            return refine_held_out(obs, i, ctx.noise, ctx.setup, ctx.project, start)
-        return refine_pixels_held_out(obs, i, ctx.project, start)
+def _solve_fold(name: str, obs: list[Observation], i: int) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of the OpenCV method ``name`` on ``obs`` without image i."""
     return solve_opencv(name, obs[:i] + obs[i + 1:])
+
+
+def _refined_folds(name: str, ctx: _Context) -> list[tuple[np.ndarray, np.ndarray] | Exception]:
+    """Per image i, (X, Y) of refinement ``name`` without image i, or why that fold failed. Every fold starts
+    from the full solution (the joint refinement keeps the noise model the full solve fitted, a property of
+    the robot and camera, not of one image: its fold is one weighted solve; the pixel refinement starts from
+    the corner noise it fitted), all folds solved side by side."""
+    start = ctx.fold_starts.get(name)
+    if start is None:
+        n = ctx.n_images
+        return [CalibrationError(f"{name}: the noise model became singular (degenerate views)")] * n
+    if name == REFINED:
+        return refine_held_out(ctx.project, start)
+    return refine_pixels_held_out(ctx.project, start)
 
 
 def _evaluate(name: str, X: np.ndarray, Y: np.ndarray, obs: list[Observation], project: Projector) -> MethodResult:
@@ -335,13 +341,15 @@ def _fold_rms_px(result: MethodResult, obs: list[Observation], i: int | None, ct
                  ) -> float | None | list[float | None]:
     """The pixel RMS of image i's corners under ``result``'s method solved without image i (None when that
     fold fails). A refinement's fold starts from the full solution (and its fitted noise). With ``i`` None
-    (a pairwise closed form, :mod:`calibration.closed_forms`), every fold's figure, all folds in one pass."""
+    (a pairwise closed form, :mod:`calibration.closed_forms`, or a refinement), every fold's figure, all folds
+    in one pass."""
     if i is None:
-        folds = solve_hand_eye_subsets(result.name, obs, leave_one_out_subsets(len(obs)))
-        return [None if isinstance(f, CalibrationError) else float(per_sample_rms_px(*f, [obs[k]], ctx.project)[0])
+        folds = (_refined_folds(result.name, ctx) if result.name in REFINEMENTS
+                 else solve_hand_eye_subsets(result.name, obs, leave_one_out_subsets(len(obs))))
+        return [None if isinstance(f, Exception) else float(per_sample_rms_px(*f, [obs[k]], ctx.project)[0])
                 for k, f in enumerate(folds)]
     try:
-        X, Y = _solve_fold(result.name, obs, i, ctx)
+        X, Y = _solve_fold(result.name, obs, i)
     except CalibrationError:
         return None
     return float(per_sample_rms_px(X, Y, [obs[i]], ctx.project)[0])
@@ -355,7 +363,8 @@ def _context(setup: str, obs: list[Observation], project: Projector, options: So
     fitted = results.get(REFINED)
     pixels = results.get(REFINED_PX)
     return _Context(setup, project, fitted.noise if fitted is not None and fitted.noise is not None else stated,
-                    pixels.noise.pixel_sigma_px if pixels is not None and pixels.noise is not None else None)
+                    pixels.noise.pixel_sigma_px if pixels is not None and pixels.noise is not None else None,
+                    n_images=len(obs))
 
 
 def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Observation], project: Projector,
@@ -375,12 +384,11 @@ def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Ob
             pass  # its folds fail, as each fold's own whitening would
     todo = [r for r in results.values() if not r.error]
     n = len(obs)
-    # Every (method, fold) is independent: all of them side by side; a pairwise closed form is one job for
-    # all its folds. The numpy jobs (refinements, closed forms) hold Python's lock for most of their time
-    # and OpenCV's solvers release it, so the two kinds alternate: while one thread refines, another can
-    # run an OpenCV fold in parallel (numpy jobs first, the slowest).
-    numpy_jobs = [(r, i) for r in todo if r.name in REFINEMENTS for i in range(n)]
-    numpy_jobs += [(r, None) for r in todo if r.name in PAIRWISE_METHODS]
+    # Every (method, fold) is independent: all of them side by side; a pairwise closed form or a refinement
+    # is one job for all its folds (solved stacked). The numpy jobs (refinements, closed forms) hold Python's
+    # lock for most of their time and OpenCV's solvers release it, so the two kinds alternate: while one
+    # thread refines, another can run an OpenCV fold in parallel (numpy jobs first, the slowest).
+    numpy_jobs = [(r, None) for r in todo if r.name in REFINEMENTS or r.name in PAIRWISE_METHODS]
     opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in PAIRWISE_METHODS
                    for i in range(n)]
     jobs = [job for pair in itertools.zip_longest(numpy_jobs, opencv_jobs) for job in pair if job is not None]

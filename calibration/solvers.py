@@ -14,7 +14,7 @@ from calibration.closed_forms import PAIRWISE_METHODS, PairTerms
 from calibration.detect import Projector
 from calibration.model import constant_per_sample, invert_many, mean_transform
 from deftrack.core.errors import CalibrationError
-from deftrack.core.transforms import invert, make_transform, rotvec_to_matrix
+from deftrack.core.transforms import invert, make_transform
 
 HAND_EYE_METHODS = {
     "tsai": cv2.CALIB_HAND_EYE_TSAI,
@@ -100,10 +100,16 @@ class Views:
         return np.bincount(self.index, minlength=len(self.G))
 
 
+def _inverse(X: np.ndarray) -> np.ndarray:
+    """inv(X) of one rigid transform (4, 4) or of one per image (n, 4, 4)."""
+    return invert(X) if X.ndim == 2 else invert_many(X)
+
+
 def predict_px(views: Views, X: np.ndarray, Y: np.ndarray, project: Projector,
                G: np.ndarray | None = None) -> np.ndarray:
-    """(M, 2) every corner where the model inv(X) G_i Y puts it (``G`` (n, 4, 4) defaults to the views')."""
-    return project.many(invert(X) @ (views.G if G is None else G) @ Y, views.points_board_m, views.index)
+    """(M, 2) every corner where the model inv(X) G_i Y puts it (``G`` (n, 4, 4) defaults to the views').
+    X and Y are (4, 4), or (n, 4, 4) one per image (the images of several solves stacked, see :class:`_Problems`)."""
+    return project.many(_inverse(X) @ (views.G if G is None else G) @ Y, views.points_board_m, views.index)
 
 
 def _checked(X: np.ndarray, Y: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -182,7 +188,19 @@ def solve_hand_eye_subsets(method: str, obs: list[Observation], subsets: np.ndar
 
 
 def _compose(T0: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    return T0 @ make_transform(rotvec_to_matrix(delta[:3]), delta[3:])
+    """(S, 4, 4) T0 exp(delta) of (S, 4, 4) transforms and (S, 6) steps (rotation vector, translation): the
+    rotation by Rodrigues' formula as :func:`deftrack.core.transforms.rotvec_to_matrix` computes it."""
+    theta = np.sqrt(np.sum(delta[:, :3] ** 2, axis=1))
+    small = theta < 1e-12
+    k = delta[:, :3] / np.where(small, 1.0, theta)[:, None]
+    Kx = np.zeros((len(delta), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    Kx[:, 1, 0], Kx[:, 2, 0], Kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    E = np.zeros((len(delta), 4, 4))
+    E[:, :3, :3] = np.eye(3) + np.sin(theta)[:, None, None] * Kx + (1 - np.cos(theta))[:, None, None] * (Kx @ Kx)
+    E[small, :3, :3] = np.eye(3)
+    E[:, :3, 3], E[:, 3, 3] = delta[:, 3:], 1.0
+    return T0 @ E
 
 
 @dataclass
@@ -259,8 +277,8 @@ def refine_with_noise(obs: list[Observation], X0: np.ndarray, Y0: np.ndarray, pr
 class FoldStart:
     """What the leave-one-out folds of one refinement share, all started from its full solution (X, Y): the
     whitening of every image there, and the whitened residuals (M, 2) and their derivative (M, 2, 12)
-    there. Each image's are its own, so a fold's are these less one image's (:meth:`fold`), computed once
-    for all folds instead of once in each."""
+    there. Each image's are its own, so a fold's are these less one image's, computed once for all folds
+    instead of once in each; the folds are then solved side by side (:meth:`problems`, :func:`_refine_many`)."""
 
     views: Views
     X: np.ndarray
@@ -277,11 +295,41 @@ class FoldStart:
         r = whiten(predict_px(views, X, Y, project) - views.points_px)
         return cls(views, X, Y, whiten, r, whiten(_residual_jacobian(views, X, Y, project)[1]))
 
-    def fold(self, i: int, views: Views) -> tuple[Whitening, tuple[np.ndarray, np.ndarray]]:
-        """The whitening of ``views`` (these less image ``i``) and their (2 M', ) residuals and (2 M', 12)
-        derivative at (X, Y), as :func:`_refine_once` starts from them."""
-        keep = self.views.index != i
-        return self.whitening.without(i, views), (self.r[keep].ravel(), self.J[keep].reshape(-1, 12))
+    def problems(self, folds: list[int]) -> tuple[_Problems, tuple[np.ndarray, np.ndarray]]:
+        """The leave-one-out solves of ``folds`` (fold i: every image but i) and their stacked whitened
+        residuals and derivative at (X, Y), fold after fold, as :func:`_refine_many` starts from them."""
+        n = len(self.views.G)
+        keep = [self.views.index != i for i in folds]
+        first = (np.concatenate([self.r[k].ravel() for k in keep]),
+                 np.concatenate([self.J[k].reshape(-1, 12) for k in keep]))
+        return _Problems(self.views, self.whitening, [np.delete(np.arange(n), i) for i in folds]), first
+
+    def usable_folds(self) -> tuple[list[int], list[int]]:
+        """(folds whose images all project to finite corners at (X, Y), the others: each of those keeps an
+        image whose whitening is undefined, as the fold's own whitening would raise)."""
+        n = len(self.views.G)
+        if self.whitening.finite is None:
+            return list(range(n)), []
+        bad = np.flatnonzero(~self.whitening.finite)
+        ok = [i for i in range(n) if np.all(bad == i)]
+        return ok, [i for i in range(n) if i not in ok]
+
+    def solve_folds(self, project: Projector, f_scale: float
+                    ) -> dict[int, tuple[np.ndarray, np.ndarray] | Exception]:
+        """{fold: (X, Y) of the weighted solve without that image, from (X, Y), the whitening kept, or the
+        exception it raised}, every usable fold in one stacked solve, each stopped at a step below
+        :data:`FOLD_STEP_TOL` (or a cost change below ``_COST_TOL`` of it, as every solve)."""
+        ok, bad = self.usable_folds()
+        out: dict[int, tuple[np.ndarray, np.ndarray] | Exception] = {
+            i: np.linalg.LinAlgError("corners projected to NaN") for i in bad}
+        if ok:
+            problems, first = self.problems(ok)
+            Xs, Ys, _, errors = _refine_many(problems, np.repeat(self.X[None], len(ok), axis=0),
+                                             np.repeat(self.Y[None], len(ok), axis=0), project, f_scale, first,
+                                             FOLD_STEP_TOL)
+            for k, i in enumerate(ok):
+                out[i] = errors[k] if errors[k] is not None else (Xs[k], Ys[k])
+        return out
 
 
 def held_out_start(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project: Projector,
@@ -290,20 +338,14 @@ def held_out_start(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project
     return FoldStart.at(obs, X, Y, project, max(noise.pixel_sigma_px, 1e-3), _robot_var(noise), setup)
 
 
-def refine_held_out(obs: list[Observation], i: int, noise: NoiseModel, setup: str, project: Projector,
-                    start: FoldStart) -> tuple[np.ndarray, np.ndarray]:
-    """(X, Y) of ``refine_with_noise(obs without image i, start.X, start.Y, project, noise, setup,
-    adapt_robot_noise=False)``: one weighted solve with the noise model kept, as a leave-one-out fold
-    started from the full solution runs it; ``start`` is :func:`held_out_start`. Raises
-    :class:`CalibrationError` as that does."""
-    views = Views.of(obs[:i] + obs[i + 1:])
-    try:
-        whiten, first = start.fold(i, views)
-        X, Y, _ = _refine_once(views, start.X, start.Y, project, max(noise.pixel_sigma_px, 1e-3), _robot_var(noise),
-                               setup, "huber", 3.0, whiten, first)
-    except np.linalg.LinAlgError:
-        raise CalibrationError(f"{REFINED}: the noise model became singular (degenerate views)") from None
-    return X, Y
+def refine_held_out(project: Projector, start: FoldStart) -> list[tuple[np.ndarray, np.ndarray] | CalibrationError]:
+    """Per image i, the (X, Y) of ``refine_with_noise(obs without image i, start.X, start.Y, project, noise,
+    setup, adapt_robot_noise=False)`` (one weighted solve with the noise model kept, as a leave-one-out fold
+    started from the full solution runs it), or the :class:`CalibrationError` that raises; ``start`` is
+    :func:`held_out_start`. Every fold in one stacked solve."""
+    folds = start.solve_folds(project, 3.0)
+    singular = CalibrationError(f"{REFINED}: the noise model became singular (degenerate views)")
+    return [singular if isinstance(folds[i], np.linalg.LinAlgError) else folds[i] for i in range(len(folds))]
 
 
 #: Robot pose variance that stands for "exact" (rad^2, m^2): far below anything an image can show.
@@ -335,24 +377,38 @@ def pixels_start(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project: 
     return FoldStart.at(obs, X, Y, project, sigma_px, _EXACT_VAR, "eye_to_hand")
 
 
-def refine_pixels_held_out(obs: list[Observation], i: int, project: Projector, start: FoldStart,
-                           f_scale: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
-    """(X, Y) of ``refine_pixels(obs without image i, start.X, start.Y, project, f_scale, sigma_px)`` (a
-    leave-one-out fold started from the full solution and its fitted corner noise); ``start`` is
-    :func:`pixels_start`."""
-    views = Views.of(obs[:i] + obs[i + 1:])
-    whiten, first = start.fold(i, views)
-    X, Y, _ = _refine_pixels(views, start.X, start.Y, project, f_scale, whiten.sig_px, first)
-    return X, Y
+def refine_pixels_held_out(project: Projector, start: FoldStart, f_scale: float = 3.0
+                           ) -> list[tuple[np.ndarray, np.ndarray] | Exception]:
+    """Per image i, the (X, Y) of ``refine_pixels(obs without image i, start.X, start.Y, project, f_scale,
+    sigma_px)`` (a leave-one-out fold started from the full solution and its fitted corner noise), or the
+    exception it raises; ``start`` is :func:`pixels_start`. The first round of every fold in one stacked
+    solve; a fold whose corner noise has not settled after it goes on alone, as :func:`_refine_pixels`."""
+    folds = start.solve_folds(project, f_scale)
+    sig = start.whitening.sig_px
+    done = [i for i in range(len(folds)) if not isinstance(folds[i], Exception)]
+    if done:
+        problems, _ = start.problems(done)
+        views, _, entry, corners = problems.select(np.arange(len(done)))
+        X = np.array([folds[i][0] for i in done])
+        Y = np.array([folds[i][1] for i in done])
+        d = predict_px(views, X[entry], Y[entry], project) - views.points_px
+        for k, i in enumerate(done):
+            fitted = robust_sigma_px(d[corners[k]:corners[k + 1]])
+            if abs(fitted / sig - 1.0) >= 0.05:
+                fold_views, _, _, _ = problems.select(np.array([k]))
+                try:
+                    folds[i] = _refine_pixels(fold_views, X[k], Y[k], project, f_scale, fitted, rounds=3)[:2]
+                except (CalibrationError, np.linalg.LinAlgError) as exc:
+                    folds[i] = exc
+    return [folds[i] for i in range(len(folds))]
 
 
 def _refine_pixels(views: Views, X0: np.ndarray, Y0: np.ndarray, project: Projector, f_scale: float, sig: float,
-                   first: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
-    """:func:`refine_pixels` from corner noise ``sig``; ``first`` as :func:`_refine_once` takes it."""
+                   rounds: int = 4) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`refine_pixels` from corner noise ``sig``, at most ``rounds`` refits of it."""
     X, Y = X0, Y0
-    for _ in range(4):
-        X, Y, _ = _refine_once(views, X, Y, project, sig, _EXACT_VAR, "eye_to_hand", "huber", f_scale, first=first)
-        first = None  # only the first round starts at (X0, Y0)
+    for _ in range(rounds):
+        X, Y, _ = _refine_once(views, X, Y, project, sig, _EXACT_VAR, "eye_to_hand", "huber", f_scale)
         fitted = robust_sigma_px(predict_px(views, X, Y, project) - views.points_px)
         done = abs(fitted / sig - 1.0) < 0.05
         sig = fitted
@@ -488,8 +544,9 @@ def _corner_jacobian(views: Views, X_inv: np.ndarray, Y: np.ndarray, project: Pr
 def _residual_jacobian(views: Views, X: np.ndarray, Y: np.ndarray, project: Projector
                        ) -> tuple[np.ndarray, np.ndarray]:
     """((M, 2) predicted corners, (M, 2, 12) their derivative by the perturbation p of
-    X exp(p[:6]), Y exp(p[6:]) at p = 0 (rotation vector then translation, each in its own frame)."""
-    T = invert(X) @ views.G @ Y
+    X exp(p[:6]), Y exp(p[6:]) at p = 0 (rotation vector then translation, each in its own frame); X and Y
+    as :func:`predict_px` takes them."""
+    T = _inverse(X) @ views.G @ Y
     # Gathered from contiguous copies: indexing the (n, 4, 4) stack and slicing it in one go costs more.
     R = np.ascontiguousarray(T[:, :3, :3])[views.index]
     p_camera = np.einsum("mij,mj->mi", R, views.points_board_m) + np.ascontiguousarray(T[:, :3, 3])[views.index]
@@ -529,6 +586,14 @@ class Whitening:
     #: (n,) bool per image: its corners and their motion are finite (None: the robot taken as exact).
     finite: np.ndarray | None = None
 
+    def of_images(self, images: np.ndarray, views: Views) -> Whitening:
+        """The whitening of ``views``, whose image k is this one's image ``images[k]`` (each image's block
+        is its own, so a subset's, or several subsets' stacked, are these, computed once)."""
+        if self.U is None:
+            return Whitening(views, None, None, self.sig_px)
+        # Rows past an image's own corners are zeros in the padded layout: the subset's may be fewer.
+        return Whitening(views, self.U[images, :2 * views.n_max], self.M[images], self.sig_px, self.finite[images])
+
     def __call__(self, r: np.ndarray) -> np.ndarray:
         """(M, 2) or (M, 2, k) whitened residuals (or residual derivatives) of pixel ones of that shape."""
         if self.U is None:
@@ -536,19 +601,6 @@ class Whitening:
         R = self.views.padded(r)
         correction = self.U @ (self.M @ (np.swapaxes(self.U, 1, 2) @ R))
         return r / self.sig_px - self.views.unpadded(correction, r.shape)
-
-    def without(self, i: int, views: Views) -> Whitening:
-        """The whitening of ``views``, which are these views less image ``i`` (a leave-one-out fold): each
-        image's block is its own, so the fold's are these, computed once for every fold. Raises
-        ``LinAlgError`` as :func:`_whitener` on the fold's views would (an image whose corners projected to NaN)."""
-        if self.U is None:
-            return Whitening(views, None, None, self.sig_px)
-        keep = np.arange(len(self.views.G)) != i
-        if not np.all(self.finite[keep]):
-            raise np.linalg.LinAlgError("corners projected to NaN")
-        # Rows past an image's own corners are zeros in the padded layout: the fold's may be fewer.
-        return Whitening(views, self.U[keep, :2 * views.n_max], self.M[keep], self.sig_px,
-                         self.finite[keep])
 
 
 def _whitener(views: Views, X: np.ndarray, Y: np.ndarray, project: Projector, sig_px: float,
@@ -611,60 +663,166 @@ def _huber_cost(r: np.ndarray, f_scale: float) -> float:
 _STEP_TOL = 1e-9
 _COST_TOL = 1e-10
 _MAX_ITERATIONS = 100
+#: A leave-one-out fold, started from the full solution a few 1e-4 away from its own, stops at a step below
+#: this instead (rad, m): such a step moves a corner 0.5 m from the camera by about 1e-3 px, and the steps
+#: shrink tenfold or more each time, so what is left is a few 1e-5 px (measured on the synthetic and both real
+#: sets: each image's held-out RMS at most 6.4e-5 px from that of the fold solved to 1e-9), one iteration less.
+FOLD_STEP_TOL = 1e-6
 
 
 def _refine_once(views: Views, X0: np.ndarray, Y0: np.ndarray, project: Projector, sig_px: float,
-                 robot_var: np.ndarray, setup: str, loss: str, f_scale: float, whiten: Whitening | None = None,
-                 first: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
-    """One weighted solve; returns X, Y and the RMS of the whitened residuals (1 when the noise model fits).
-
-    Levenberg-Marquardt on the 12 parameters with the analytic Jacobian, re-linearised on the manifold after
-    every accepted step; the robust ``loss`` ("huber" or "linear") by iteratively reweighted least squares,
-    which has the same minimum. The whitening is that of the starting point (fixed during the solve;
-    ``whiten``, when given, is it, computed by the caller, and ``first`` the whitened residuals (2 M,) and
-    their derivative (2 M, 12) there, see :class:`FoldStart`)."""
+                 robot_var: np.ndarray, setup: str, loss: str, f_scale: float, whiten: Whitening | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """One weighted solve (:func:`_refine_many` of the one problem); returns X, Y and the RMS of the whitened
+    residuals (1 when the noise model fits). The whitening is that of the starting point (fixed during the
+    solve; ``whiten``, when given, is it, computed by the caller); the robust ``loss`` is "huber" or "linear"."""
     if loss not in ("huber", "linear"):
         raise ValueError(f"loss: expected 'huber' or 'linear', got {loss!r}")
     if whiten is None:
         whiten = _whitener(views, X0, Y0, project, sig_px, robot_var, setup)
-    scale = f_scale if loss == "huber" else np.inf
+    problems = _Problems(views, whiten, [np.arange(len(views.G))])
+    X, Y, rms, errors = _refine_many(problems, X0[None], Y0[None], project, f_scale if loss == "huber" else np.inf)
+    if errors[0] is not None:
+        raise errors[0]
+    return X[0], Y[0], float(rms[0])
 
-    def residuals(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        return whiten(predict_px(views, X, Y, project) - views.points_px).ravel()
 
-    X, Y = X0, Y0
-    r = residuals(X, Y) if first is None else first[0]
-    cost = _huber_cost(r, scale)
-    lam = 1e-3
+class _Problems:
+    """Several weighted least-squares problems in X and Y, each over a subset of one data set's images (the
+    whole set, or a leave-one-out fold), all whitened by the set's per-image whitening; their corners are
+    stacked problem after problem, each problem's images in order (:meth:`select`)."""
+
+    def __init__(self, views: Views, whitening: Whitening, images: list[np.ndarray]) -> None:
+        self.views, self.whitening, self.images = views, whitening, images
+        counts = views.counts
+        self._corners = [np.arange(start, start + c) for start, c in zip(views.starts, counts, strict=True)]
+        self._counts = counts
+        self._selected: dict[bytes, tuple[Views, Whitening, np.ndarray, np.ndarray]] = {}
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def select(self, sel: np.ndarray) -> tuple[Views, Whitening, np.ndarray, np.ndarray]:
+        """(views of the problems ``sel`` stacked, their whitening, (E,) the problem (place in ``sel``) of each
+        of those views' images, (len(sel) + 1,) where each problem's corners begin, and the total)."""
+        key = np.asarray(sel, dtype=np.int64).tobytes()
+        if key not in self._selected:
+            v = self.views
+            images = np.concatenate([self.images[k] for k in sel])
+            entry = np.repeat(np.arange(len(sel)), [len(self.images[k]) for k in sel])
+            corners = np.concatenate([self._corners[j] for j in images])
+            counts = self._counts[images]
+            views = Views(v.G[images], v.T_flange_tcp[images], v.points_board_m[corners], v.points_px[corners],
+                          np.repeat(np.arange(len(images)), counts), np.r_[0, np.cumsum(counts)[:-1]].astype(int))
+            per_problem = np.bincount(entry, weights=counts, minlength=len(sel)).astype(int)
+            self._selected[key] = (views, self.whitening.of_images(images, views), entry,
+                                   np.r_[0, np.cumsum(per_problem)])
+        return self._selected[key]
+
+
+def _refine_many(problems: _Problems, X0: np.ndarray, Y0: np.ndarray, project: Projector, scale: float,
+                 first: tuple[np.ndarray, np.ndarray] | None = None, step_tol: float = _STEP_TOL
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[Exception | None]]:
+    """Levenberg-Marquardt on each problem's 12 parameters from (K, 4, 4) X0, Y0, all problems side by side:
+    ((K, 4, 4) X, Y, (K,) RMS of the whitened residuals, per problem None or the exception that ended it).
+
+    Per problem exactly the iteration of a single solve: the analytic Jacobian, re-linearised on the manifold
+    after every accepted step; the Huber loss at ``scale`` (whitened units; inf: least squares) by iteratively
+    reweighted least squares, which has the same minimum; the damping raised tenfold until a step lowers the
+    cost; stopped when a step moves X and Y by less than ``step_tol`` (rad, m) or lowers the cost by at most
+    ``_COST_TOL`` of it. Only the problems still iterating are evaluated, their corners in one vectorised pass.
+    ``first``: the whitened residuals and their derivative at the start, stacked as :meth:`_Problems.select`
+    stacks all problems (computed by the caller, see :class:`FoldStart`)."""
+    K = len(problems)
+    X, Y = np.array(X0, dtype=float), np.array(Y0, dtype=float)
+    errors: list[Exception | None] = [None] * K
+
+    def split(flat: np.ndarray, corners: np.ndarray) -> list[np.ndarray]:
+        return [flat[2 * corners[k]:2 * corners[k + 1]] for k in range(len(corners) - 1)]
+
+    def residuals(sel: np.ndarray, Xs: np.ndarray, Ys: np.ndarray) -> list[np.ndarray]:
+        views, whiten, entry, corners = problems.select(sel)
+        return split(whiten(predict_px(views, Xs[entry], Ys[entry], project) - views.points_px).ravel(), corners)
+
+    def jacobians(sel: np.ndarray) -> list[np.ndarray]:
+        views, whiten, entry, corners = problems.select(sel)
+        J = whiten(_residual_jacobian(views, X[sel][entry], Y[sel][entry], project)[1]).reshape(-1, 12)
+        return split(J, corners)
+
+    everything = np.arange(K)
+    if first is None:
+        r = residuals(everything, X, Y)
+    else:
+        corners = problems.select(everything)[3]
+        r, J_first = split(first[0], corners), split(first[1], corners)
+    cost = np.array([_huber_cost(rk, scale) for rk in r])
+    lam = np.full(K, 1e-3)
+    active = np.ones(K, dtype=bool)
     for iteration in range(_MAX_ITERATIONS):
-        if iteration == 0 and first is not None:
-            J = first[1]
-        else:
-            J = whiten(_residual_jacobian(views, X, Y, project)[1]).reshape(-1, 12)
-        w = _huber_weights(r, scale)
-        H = J.T @ (J * w[:, None])
-        g = J.T @ (w * r)
-        moved = False
-        while lam < 1e12:
-            step = np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-30), -g)
-            X1, Y1 = _compose(X, step[:6]), _compose(Y, step[6:])
-            r1 = residuals(X1, Y1)
-            cost1 = _huber_cost(r1, scale)
-            if np.isfinite(cost1) and cost1 <= cost:
-                lam = max(lam / 10.0, 1e-12)
-                moved = True
+        sel = np.flatnonzero(active)
+        if not len(sel):
+            break
+        Js = [J_first[k] for k in sel] if iteration == 0 and first is not None else jacobians(sel)
+        H = np.empty((len(sel), 12, 12))
+        g = np.empty((len(sel), 12))
+        for s, (k, J) in enumerate(zip(sel, Js, strict=True)):
+            w = _huber_weights(r[k], scale)
+            H[s] = J.T @ (J * w[:, None])
+            g[s] = J.T @ (w * r[k])
+        damping = np.diagonal(H, axis1=1, axis2=2) + 1e-30
+        searching = np.ones(len(sel), dtype=bool)
+        accepted: dict[int, tuple] = {}
+        while True:
+            todo = np.flatnonzero(searching & (lam[sel] < 1e12))
+            if not len(todo):
                 break
-            lam *= 10.0
-        if not moved:
-            break
-        gain = cost - cost1
-        X, Y, r, cost = X1, Y1, r1, cost1
-        if np.max(np.abs(step)) < _STEP_TOL or gain <= _COST_TOL * cost:
-            break
-    if not np.isfinite(cost):
-        raise CalibrationError(f"{REFINED}: the joint refinement did not converge (residuals not finite)")
-    X, Y = _checked(X, Y, REFINED)
-    return X, Y, float(np.sqrt(np.mean(r * r)))
+            ks = sel[todo]
+            A = H[todo] + lam[ks][:, None, None] * (damping[todo][:, :, None] * np.eye(12))
+            try:
+                steps = np.linalg.solve(A, -g[todo][..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                # One singular system stops the stacked solve: each alone, the singular ones end there.
+                steps = np.full((len(todo), 12), np.nan)
+                for t, s in enumerate(todo):
+                    try:
+                        steps[t] = np.linalg.solve(A[t], -g[s])
+                    except np.linalg.LinAlgError as exc:
+                        errors[sel[s]] = exc
+                        searching[s] = False
+                keep = searching[todo]
+                todo, ks, steps = todo[keep], ks[keep], steps[keep]
+                if not len(todo):
+                    break
+            X1, Y1 = _compose(X[ks], steps[:, :6]), _compose(Y[ks], steps[:, 6:])
+            for t, (s, k, r1) in enumerate(zip(todo, ks, residuals(ks, X1, Y1), strict=True)):
+                cost1 = _huber_cost(r1, scale)
+                if np.isfinite(cost1) and cost1 <= cost[k]:
+                    lam[k] = max(lam[k] / 10.0, 1e-12)
+                    accepted[k] = (X1[t], Y1[t], r1, cost1, steps[t])
+                    searching[s] = False
+                else:
+                    lam[k] *= 10.0
+        for k in sel:
+            if k not in accepted:
+                active[k] = False
+                continue
+            X[k], Y[k], r[k], cost1, step = accepted[k]
+            gain = cost[k] - cost1
+            cost[k] = cost1
+            if np.max(np.abs(step)) < step_tol or gain <= _COST_TOL * cost1:
+                active[k] = False
+    rms = np.array([float(np.sqrt(np.mean(rk * rk))) for rk in r])
+    for k in range(K):
+        if errors[k] is not None:
+            continue
+        if not np.isfinite(cost[k]):
+            errors[k] = CalibrationError(f"{REFINED}: the joint refinement did not converge (residuals not finite)")
+            continue
+        try:
+            X[k], Y[k] = _checked(X[k], Y[k], REFINED)
+        except CalibrationError as exc:
+            errors[k] = exc
+    return X, Y, rms, errors
 
 
 def uncertainty(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project: Projector,
