@@ -39,7 +39,8 @@ def constant_scatter_mm(X: np.ndarray, obs: list[Observation], point_m: np.ndarr
 
 
 def per_sample_rms_px(X: np.ndarray, Y: np.ndarray, obs: list[Observation], project: Projector) -> np.ndarray:
-    """(n,) reprojection RMS (px) of each image's corners under the model inv(X) G_i Y."""
+    """(n,) reprojection RMS (px) of each image's corners under the model inv(X) G_i Y (X, Y (4, 4), or
+    (n, 4, 4): image i's own)."""
     views = Views.of(obs)
     d = predict_px(views, X, Y, project) - views.points_px
     return np.sqrt(views.per_image(np.sum(d * d, axis=1)) / views.counts)

@@ -16,7 +16,6 @@ The images' detection and the leave-one-out folds run side by side on threads
 from __future__ import annotations
 
 import datetime
-import itertools
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -60,7 +59,7 @@ from calibration.solvers import (
     uncertainty,
     whitened_rms,
 )
-from calibration.workers import blas_single_threaded, map_ordered
+from calibration.workers import blas_single_threaded, default_workers, map_ordered
 from deftrack.core.errors import CalibrationError
 from deftrack.core.transforms import rotation_angle_deg, transform_error
 from deftrack.core.yamlio import read_yaml
@@ -346,13 +345,26 @@ def _fold_rms_px(result: MethodResult, obs: list[Observation], i: int | None, ct
     if i is None:
         folds = (_refined_folds(result.name, ctx) if result.name in REFINEMENTS
                  else solve_hand_eye_subsets(result.name, obs, leave_one_out_subsets(len(obs))))
-        return [None if isinstance(f, Exception) else float(per_sample_rms_px(*f, [obs[k]], ctx.project)[0])
-                for k, f in enumerate(folds)]
+        return held_out_rms_px(folds, obs, ctx.project)
     try:
         X, Y = _solve_fold(result.name, obs, i)
     except CalibrationError:
         return None
     return float(per_sample_rms_px(X, Y, [obs[i]], ctx.project)[0])
+
+
+def held_out_rms_px(folds: list[tuple[np.ndarray, np.ndarray] | Exception], obs: list[Observation],
+                    project: Projector) -> list[float | None]:
+    """Per image k, the pixel RMS of its corners under fold k's (X, Y) (None where the fold failed), every
+    image under its own fold's solution in one vectorised pass."""
+    ok = [k for k, f in enumerate(folds) if not isinstance(f, Exception)]
+    out: list[float | None] = [None] * len(folds)
+    if ok:
+        X = np.array([folds[k][0] for k in ok])
+        Y = np.array([folds[k][1] for k in ok])
+        for k, v in zip(ok, per_sample_rms_px(X, Y, [obs[k] for k in ok], project), strict=True):
+            out[k] = float(v)
+    return out
 
 
 def _context(setup: str, obs: list[Observation], project: Projector, options: SolveOptions,
@@ -384,18 +396,23 @@ def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Ob
             pass  # its folds fail, as each fold's own whitening would
     todo = [r for r in results.values() if not r.error]
     n = len(obs)
-    # Every (method, fold) is independent: all of them side by side; a pairwise closed form or a refinement
-    # is one job for all its folds (solved stacked). The numpy jobs (refinements, closed forms) hold Python's
-    # lock for most of their time and OpenCV's solvers release it, so the two kinds alternate: while one
-    # thread refines, another can run an OpenCV fold in parallel (numpy jobs first, the slowest).
+    # Every (method, fold) is independent; a pairwise closed form or a refinement is one job for all its
+    # folds (solved stacked). The numpy jobs (refinements, closed forms) hold Python's lock for most of their
+    # time and OpenCV's solvers release it, so the numpy jobs go one after another on one thread while the
+    # OpenCV folds share the others: two numpy jobs side by side would only take turns at the lock.
     numpy_jobs = [(r, None) for r in todo if r.name in REFINEMENTS or r.name in PAIRWISE_METHODS]
     opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in PAIRWISE_METHODS
                    for i in range(n)]
-    jobs = [job for pair in itertools.zip_longest(numpy_jobs, opencv_jobs) for job in pair if job is not None]
+    lanes = max(1, (default_workers() if options.workers is None else options.workers) - 1)
+    groups = [numpy_jobs] + [opencv_jobs[k::lanes] for k in range(lanes)]
+
+    def run(group: list[tuple[MethodResult, int | None]]) -> list[float | None | list[float | None]]:
+        return [_fold_rms_px(r, obs, i, ctx) for r, i in group]
+
     rms: dict[tuple[str, int], float | None] = {}
-    for (r, i), value in zip(jobs, map_ordered(lambda job: _fold_rms_px(job[0], obs, job[1], ctx), jobs,
-                                               options.workers), strict=True):
-        rms.update({(r.name, k): v for k, v in enumerate(value)} if i is None else {(r.name, i): value})
+    for group, values in zip(groups, map_ordered(run, groups, options.workers), strict=True):
+        for (r, i), value in zip(group, values, strict=True):
+            rms.update({(r.name, k): v for k, v in enumerate(value)} if i is None else {(r.name, i): value})
     for r in todo:
         per_fold = [rms[(r.name, i)] for i in range(n)]
         r.loo_per_sample_px = None if any(v is None for v in per_fold) else np.array(per_fold)
