@@ -1,12 +1,14 @@
 """The pairwise hand-eye closed forms of OpenCV's ``calibrateHandEye`` (Park-Martin, Horaud-Dornaika,
-Andreff, Daniilidis) computed for many subsets of the samples at once.
+Andreff, Daniilidis) and the robot-world ones of ``calibrateRobotWorldHandEye`` (Shah, Li) computed for many
+subsets of the samples at once.
 
 Each of them builds one equation per pair of samples (every pair i < j) and solves them by least squares;
 OpenCV does that with a few dozen small matrix objects per pair, which made the leave-one-out folds (20
 folds of 171 pairs each) the larger half of a solve's time. Here every pair's terms are computed once for
 the whole set, and each subset (a fold leaves one sample out) gathers its pairs and solves in one batched
-pass. The equations are OpenCV's, and so are the results: ``tests/calibration/test_closed_forms.py`` checks
-that they equal ``calibrateHandEye``'s.
+pass. The robot-world methods' equations are one block per sample (:class:`SampleTerms`), a subset's are
+its samples' blocks. The equations are OpenCV's, and so are the results: ``tests/calibration/test_closed_forms.py``
+checks that they equal ``calibrateHandEye``'s and ``calibrateRobotWorldHandEye``'s.
 
 Notation as OpenCV's: ``Hg`` (n, 4, 4) gripper-to-base (inv(G) in both set-ups), ``Hc`` (n, 4, 4)
 target-to-camera (T_camera_board); the result is camera-to-gripper, X of :mod:`calibration.model`.
@@ -242,3 +244,72 @@ def leave_one_out_subsets(n: int) -> np.ndarray:
     """(n, n - 1) the sample indices of each fold, fold k leaving sample k out."""
     full = np.arange(n)
     return np.array([np.delete(full, k) for k in range(n)], dtype=int)
+
+
+#: OpenCV's robot-world closed forms (``calibrateRobotWorldHandEye``: Shah, Li) computed here, for many subsets
+#: at once: their equations are one block per sample, so a subset's are its samples' blocks.
+SAMPLE_METHODS = ("shah", "li")
+#: Every method computed here.
+SUBSET_METHODS = PAIRWISE_METHODS + SAMPLE_METHODS
+
+
+class SampleTerms:
+    """Every sample's terms of the robot-world closed forms, computed once for any number of subsets.
+
+    In OpenCV's notation: ``C`` (n, 4, 4) world-to-camera (T_camera_board), ``G`` (n, 4, 4) base-to-gripper
+    (G of :mod:`calibration.model`). :meth:`solve` gives per subset base-to-world and gripper-to-camera."""
+
+    def __init__(self, C: np.ndarray, G: np.ndarray) -> None:
+        self.Rc, self.tc = C[:, :3, :3], C[:, :3, 3]
+        self.Rg, self.tg = G[:, :3, :3], G[:, :3, 3]
+        self._cache: dict[str, np.ndarray] = {}
+
+    def shah(self, subsets: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Shah's Kronecker-product method: the rotations from the leading singular vectors of the sum of
+        kron(R_gripper, R_camera) over the samples, then both translations by least squares."""
+        n = len(self.Rc)
+        if "shah" not in self._cache:
+            self._cache["shah"] = np.einsum("iab,icd->iacbd", self.Rg, self.Rc).reshape(n, 9, 9)
+        m, s = subsets.shape
+        U, _, Vt = np.linalg.svd(self._cache["shah"][subsets].sum(axis=1))
+        # RX(j, i) = vt(0, 3 i + j), RZ(j, i) = u(3 i + j, 0); the pair's common sign cancels in normalising.
+        R_wb, ok_x = normalize_rotation(np.swapaxes(Vt[:, 0, :].reshape(m, 3, 3), 1, 2))
+        R_gc, ok_z = normalize_rotation(np.swapaxes(U[:, :, 0].reshape(m, 3, 3), 1, 2))
+        A = np.zeros((m, s, 3, 6))
+        A[..., :3] = -self.Rc[subsets]
+        A[..., 3:] = np.eye(3)
+        b = self.tc[subsets] - np.einsum("mij,msj->msi", R_gc, self.tg[subsets])
+        t = _lstsq(A.reshape(m, 3 * s, 6), b.reshape(m, 3 * s))
+        return R_wb, t[:, :3], R_gc, t[:, 3:], ok_x & ok_z
+
+    def li(self, subsets: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Li, Wang and Wu's method: both rotations (as 9 free entries each) and both translations from one
+        linear system, 12 rows per sample, by least squares; the rotations then normalised."""
+        n = len(self.Rc)
+        if "li" not in self._cache:
+            rows = np.zeros((n, 12, 25))
+            eye = np.eye(3)
+            rows[:, :9, :9] = np.einsum("iab,cd->iacbd", self.Rc, eye).reshape(n, 9, 9)
+            rows[:, :9, 9:18] = np.einsum("ab,icd->iacbd", -eye, np.swapaxes(self.Rg, 1, 2)).reshape(n, 9, 9)
+            rows[:, 9:, 9:18] = np.einsum("ab,id->iabd", eye, self.tg).reshape(n, 3, 9)
+            rows[:, 9:, 18:21] = -self.Rc
+            rows[:, 9:, 21:24] = eye
+            rows[:, 9:, 24] = self.tc
+            self._cache["li"] = rows
+        m, s = subsets.shape
+        rows = self._cache["li"][subsets]
+        x = _lstsq(rows[..., :24].reshape(m, 12 * s, 24), rows[..., 24].reshape(m, 12 * s))
+        R_wb, ok_x = normalize_rotation(x[:, :9].reshape(m, 3, 3))
+        R_gc, ok_z = normalize_rotation(x[:, 9:18].reshape(m, 3, 3))
+        return R_wb, x[:, 18:21], R_gc, x[:, 21:24], ok_x & ok_z
+
+    def solve(self, method: str, subsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """((m, 4, 4) base-to-world, (m, 4, 4) gripper-to-camera, (m,) bool: rotations could be read) per
+        subset ((m, s) sample indices)."""
+        R_wb, t_wb, R_gc, t_gc, ok = getattr(self, method)(np.asarray(subsets, dtype=int))
+        out = []
+        for R, t in ((R_wb, t_wb), (R_gc, t_gc)):
+            T = np.zeros((len(R), 4, 4))
+            T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R, t, 1.0
+            out.append(T)
+        return out[0], out[1], ok & np.all(np.isfinite(out[0]), axis=(1, 2)) & np.all(np.isfinite(out[1]), axis=(1, 2))

@@ -24,7 +24,7 @@ from importlib.metadata import PackageNotFoundError, version
 import numpy as np
 
 from calibration.calib_file import TRANSFORM_KEY, HandEyeCalibration
-from calibration.closed_forms import PAIRWISE_METHODS, leave_one_out_subsets
+from calibration.closed_forms import SUBSET_METHODS, leave_one_out_subsets
 from calibration.dataset import Dataset, Sample, decode_image_gray
 from calibration.detect import MIN_CORNERS as MIN_BOARD_CORNERS
 from calibration.detect import BoardDetector, BoardPose, Detection
@@ -340,7 +340,7 @@ def _fold_rms_px(result: MethodResult, obs: list[Observation], i: int | None, ct
                  ) -> float | None | list[float | None]:
     """The pixel RMS of image i's corners under ``result``'s method solved without image i (None when that
     fold fails). A refinement's fold starts from the full solution (and its fitted noise). With ``i`` None
-    (a pairwise closed form, :mod:`calibration.closed_forms`, or a refinement), every fold's figure, all folds
+    (a closed form of :mod:`calibration.closed_forms`, or a refinement), every fold's figure, all folds
     in one pass."""
     if i is None:
         folds = (_refined_folds(result.name, ctx) if result.name in REFINEMENTS
@@ -396,12 +396,12 @@ def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Ob
             pass  # its folds fail, as each fold's own whitening would
     todo = [r for r in results.values() if not r.error]
     n = len(obs)
-    # Every (method, fold) is independent; a pairwise closed form or a refinement is one job for all its
+    # Every (method, fold) is independent; a closed form (but Tsai's) or a refinement is one job for all its
     # folds (solved stacked). The numpy jobs (refinements, closed forms) hold Python's lock for most of their
     # time and OpenCV's solvers release it, so the numpy jobs go one after another on one thread while the
     # OpenCV folds share the others: two numpy jobs side by side would only take turns at the lock.
-    numpy_jobs = [(r, None) for r in todo if r.name in REFINEMENTS or r.name in PAIRWISE_METHODS]
-    opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in PAIRWISE_METHODS
+    numpy_jobs = [(r, None) for r in todo if r.name in REFINEMENTS or r.name in SUBSET_METHODS]
+    opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in SUBSET_METHODS
                    for i in range(n)]
     lanes = max(1, (default_workers() if options.workers is None else options.workers) - 1)
     groups = [numpy_jobs] + [opencv_jobs[k::lanes] for k in range(lanes)]

@@ -10,7 +10,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from calibration.closed_forms import PAIRWISE_METHODS, PairTerms
+from calibration.closed_forms import SAMPLE_METHODS, SUBSET_METHODS, PairTerms, SampleTerms
 from calibration.detect import Projector
 from calibration.model import constant_per_sample, invert_many, mean_transform
 from deftrack.core.errors import CalibrationError
@@ -124,16 +124,16 @@ def _checked(X: np.ndarray, Y: np.ndarray, name: str) -> tuple[np.ndarray, np.nd
 
 def solve_opencv(method: str, obs: list[Observation]) -> tuple[np.ndarray, np.ndarray]:
     """(X, Y) from one OpenCV method. ``calibrateHandEye`` gives X, Y is then averaged over samples;
-    ``calibrateRobotWorldHandEye`` gives both. The pairwise methods of :mod:`calibration.closed_forms` are
-    computed there (the same equations and results, for many subsets at once)."""
-    if method in PAIRWISE_METHODS:
+    ``calibrateRobotWorldHandEye`` gives both. Every method but Tsai's is computed in
+    :mod:`calibration.closed_forms` (the same equations and results, for many subsets at once)."""
+    if method in SUBSET_METHODS:
         solution = solve_hand_eye_subsets(method, obs, np.arange(len(obs))[None])[0]
         if isinstance(solution, CalibrationError):
             raise solution
         return solution
-    Gs = [o.G for o in obs]
-    Cs = [o.C for o in obs]
     if method in HAND_EYE_METHODS:
+        Gs = [o.G for o in obs]
+        Cs = [o.C for o in obs]
         # OpenCV's "gripper2base" is inv(G) in both set-ups; "cam2gripper" is then X.
         Hs = [o.G_inv for o in obs]
         R, t = cv2.calibrateHandEye(
@@ -146,34 +146,38 @@ def solve_opencv(method: str, obs: list[Observation]) -> tuple[np.ndarray, np.nd
             raise CalibrationError(f"{method}: the solver returned NaN")
         Y = mean_transform(constant_per_sample(X, Gs, Cs, Hs))
         return _checked(X, Y, method)
-    if method in ROBOT_WORLD_METHODS:
-        # OpenCV solves A X' = Z B with A = T_camera_board ("world2cam"), B = G ("base2gripper"):
-        # C_i inv(Y) = inv(X) G_i, so X' = inv(Y) and Z = inv(X).
-        R_wb, t_wb, R_gc, t_gc = cv2.calibrateRobotWorldHandEye(
-            [C[:3, :3] for C in Cs], [C[:3, 3].reshape(3, 1) for C in Cs],
-            [G[:3, :3] for G in Gs], [G[:3, 3].reshape(3, 1) for G in Gs],
-            method=ROBOT_WORLD_METHODS[method],
-        )
-        Z = make_transform(np.asarray(R_gc), np.asarray(t_gc).reshape(3))
-        Xp = make_transform(np.asarray(R_wb), np.asarray(t_wb).reshape(3))
-        if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(Xp))):
-            raise CalibrationError(f"{method}: the solver returned NaN")
-        return _checked(invert(Z), invert(Xp), method)
     raise CalibrationError(f"unknown method {method!r}")
 
 
 def solve_hand_eye_subsets(method: str, obs: list[Observation], subsets: np.ndarray
                            ) -> list[tuple[np.ndarray, np.ndarray] | CalibrationError]:
-    """Per subset ((m, s) sample indices, ascending) the (X, Y) of one pairwise method of
-    :mod:`calibration.closed_forms` solved on those samples alone, or the error that method gave; Y is
-    averaged over the subset's samples as in :func:`solve_opencv`. All subsets in one batched pass."""
-    G_inv = np.array([o.G_inv for o in obs])
+    """Per subset ((m, s) sample indices, ascending) the (X, Y) of one method of :mod:`calibration.closed_forms`
+    (``SUBSET_METHODS``) solved on those samples alone, or the error that method gave. A pairwise method gives
+    X, and Y is averaged over the subset's samples as in :func:`solve_opencv`; a robot-world one gives both
+    (OpenCV solves A X' = Z B with A = T_camera_board ("world2cam"), B = G ("base2gripper"):
+    C_i inv(Y) = inv(X) G_i, so X' = inv(Y) and Z = inv(X)). All subsets in one batched pass."""
     C = np.array([o.C for o in obs])
+    singular = [CalibrationError(f"{method}: the motions leave the solver's equations singular")] * len(subsets)
+    if method in SAMPLE_METHODS:
+        try:
+            T_base_world, T_gripper_camera, ok = SampleTerms(C, np.array([o.G for o in obs])).solve(method, subsets)
+        except np.linalg.LinAlgError:
+            return singular
+        out: list[tuple[np.ndarray, np.ndarray] | CalibrationError] = []
+        for Xp, Z, good in zip(T_base_world, T_gripper_camera, ok, strict=True):
+            try:
+                if not good:
+                    raise CalibrationError(f"{method}: the solver returned NaN")
+                out.append(_checked(invert(Z), invert(Xp), method))
+            except CalibrationError as exc:
+                out.append(exc)
+        return out
+    G_inv = np.array([o.G_inv for o in obs])
     try:
         Xs, ok = PairTerms(G_inv, C).solve(method, subsets)
     except np.linalg.LinAlgError:  # the motions leave the equations singular (e.g. one rotation axis only)
-        return [CalibrationError(f"{method}: the motions leave the solver's equations singular")] * len(subsets)
-    out: list[tuple[np.ndarray, np.ndarray] | CalibrationError] = []
+        return singular
+    out = []
     for X, good, subset in zip(Xs, ok, subsets, strict=True):
         if not good:
             out.append(CalibrationError(f"{method}: the solver returned NaN or no rotation"))

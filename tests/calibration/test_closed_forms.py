@@ -1,6 +1,6 @@
-"""The pairwise closed forms computed in calibration.closed_forms equal OpenCV's calibrateHandEye, on the
-full set and on every leave-one-out fold, and the leave-one-out figures built on them are the per-fold
-re-solve's."""
+"""The pairwise closed forms computed in calibration.closed_forms equal OpenCV's calibrateHandEye, and the
+robot-world ones its calibrateRobotWorldHandEye, on the full set and on every leave-one-out fold, and the
+leave-one-out figures built on them are the per-fold re-solve's."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.closed_forms import PAIRWISE_METHODS, leave_one_out_subsets
+from calibration.closed_forms import PAIRWISE_METHODS, SAMPLE_METHODS, leave_one_out_subsets
 from calibration.model import constant_per_sample, mean_transform
-from calibration.solvers import HAND_EYE_METHODS, Observation, solve_hand_eye_subsets
+from calibration.solvers import HAND_EYE_METHODS, ROBOT_WORLD_METHODS, Observation, solve_hand_eye_subsets
 from deftrack.core.transforms import invert, make_transform, rotvec_to_matrix
 
 #: Measured: at most 3e-15 apart (entries of X: rotation, metres); the bound leaves room for rounding only.
@@ -56,6 +56,32 @@ def test_equals_opencv_on_the_set_and_every_fold(method: str, noise_deg: float, 
         worst_Y = max(worst_Y, float(np.abs(Y - Y_cv).max()))
     assert worst_X < TOL, f"{method}: X up to {worst_X:.2e} from OpenCV's"
     assert worst_Y < TOL, f"{method}: Y up to {worst_Y:.2e} from OpenCV's"
+
+
+def _opencv_robot_world(method: str, obs: list[Observation]) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of OpenCV's calibrateRobotWorldHandEye: it gives base-to-world inv(Y) and gripper-to-camera inv(X)."""
+    R_wb, t_wb, R_gc, t_gc = cv2.calibrateRobotWorldHandEye(
+        [o.C[:3, :3] for o in obs], [o.C[:3, 3].reshape(3, 1) for o in obs],
+        [o.G[:3, :3] for o in obs], [o.G[:3, 3].reshape(3, 1) for o in obs], method=ROBOT_WORLD_METHODS[method])
+    return (invert(make_transform(np.asarray(R_gc), np.asarray(t_gc).reshape(3))),
+            invert(make_transform(np.asarray(R_wb), np.asarray(t_wb).reshape(3))))
+
+
+@pytest.mark.parametrize("method", SAMPLE_METHODS)
+@pytest.mark.parametrize(("n", "noise_deg", "noise_m", "seed"),
+                         [(12, 0.0, 0.0, 1), (12, 0.05, 0.2e-3, 2), (12, 0.5, 2e-3, 3), (20, 0.5, 2e-3, 4)])
+def test_robot_world_equals_opencv_on_the_set_and_every_fold(method: str, n: int, noise_deg: float, noise_m: float,
+                                                             seed: int) -> None:
+    """Measured: at most 7e-15 apart (X and Y entries) on these sets."""
+    obs = _motions(n, noise_deg, noise_m, seed)
+    full, folds = np.arange(len(obs))[None], leave_one_out_subsets(len(obs))
+    solutions = solve_hand_eye_subsets(method, obs, full) + solve_hand_eye_subsets(method, obs, folds)
+    worst = 0.0
+    for subset, solution in zip([*full, *folds], solutions, strict=True):
+        assert not isinstance(solution, Exception), solution
+        X_cv, Y_cv = _opencv_robot_world(method, [obs[i] for i in subset])
+        worst = max(worst, float(np.abs(solution[0] - X_cv).max()), float(np.abs(solution[1] - Y_cv).max()))
+    assert worst < TOL, f"{method}: X, Y up to {worst:.2e} from OpenCV's"
 
 
 def test_leave_one_out_subsets_leave_each_sample_out_once() -> None:
