@@ -397,14 +397,17 @@ def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Ob
     todo = [r for r in results.values() if not r.error]
     n = len(obs)
     # Every (method, fold) is independent; a closed form (but Tsai's) or a refinement is one job for all its
-    # folds (solved stacked). The numpy jobs (refinements, closed forms) hold Python's lock for most of their
-    # time and OpenCV's solvers release it, so the numpy jobs go one after another on one thread while the
-    # OpenCV folds share the others: two numpy jobs side by side would only take turns at the lock.
-    numpy_jobs = [(r, None) for r in todo if r.name in REFINEMENTS or r.name in SUBSET_METHODS]
+    # folds (solved stacked). The refinements' numpy holds Python's lock for most of its time and OpenCV's Tsai
+    # releases it, so the refinements go one after another on one thread while Tsai's folds, then the other
+    # closed forms (numpy too, but short), share the others: two numpy jobs side by side only take turns at
+    # the lock.
+    refinement_jobs = [(r, None) for r in todo if r.name in REFINEMENTS]
     opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in SUBSET_METHODS
                    for i in range(n)]
+    closed_form_jobs = [(r, None) for r in todo if r.name in SUBSET_METHODS]
     lanes = max(1, (default_workers() if options.workers is None else options.workers) - 1)
-    groups = [numpy_jobs] + [opencv_jobs[k::lanes] for k in range(lanes)]
+    rest = opencv_jobs + closed_form_jobs
+    groups = [refinement_jobs] + [rest[k::lanes] for k in range(lanes)]
 
     def run(group: list[tuple[MethodResult, int | None]]) -> list[float | None | list[float | None]]:
         return [_fold_rms_px(r, obs, i, ctx) for r, i in group]

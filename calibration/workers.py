@@ -1,4 +1,5 @@
-"""Independent jobs of a solve (one image's detection, one leave-one-out fold) run side by side on threads.
+"""Independent jobs of a solve (one image's detection, a group of leave-one-out folds) run side by side on
+threads.
 
 OpenCV's detection, PnP and hand-eye solvers release Python's global lock while they work, and the
 numpy of a refinement does for its larger products, so threads overlap well enough; processes would
@@ -6,7 +7,7 @@ cost more to start than a whole solve. Results come back in the order of the job
 same numbers whatever the number of threads.
 
 While the jobs run, OpenCV's own threads are switched off (restored afterwards): each job is one image
-or one fold, and OpenCV splitting a small job across the same cores only makes the threads queue. For the
+or a few folds, and OpenCV splitting a small job across the same cores only makes the threads queue. For the
 same reason a whole solve runs with one BLAS thread (:func:`blas_single_threaded`): its matrices are a few
 thousand rows by 12, and OpenBLAS's default threads, waking and spinning for each of them, cost more CPU
 than the products (on the 20-sample benchmark set 3.3 s of CPU against 2.0 s with one thread).
