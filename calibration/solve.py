@@ -16,7 +16,6 @@ The images' detection and the leave-one-out folds run side by side on threads
 from __future__ import annotations
 
 import datetime
-import itertools
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -25,7 +24,7 @@ from importlib.metadata import PackageNotFoundError, version
 import numpy as np
 
 from calibration.calib_file import TRANSFORM_KEY, HandEyeCalibration
-from calibration.closed_forms import PAIRWISE_METHODS, leave_one_out_subsets
+from calibration.closed_forms import SUBSET_METHODS, leave_one_out_subsets
 from calibration.dataset import Dataset, Sample, decode_image_gray
 from calibration.detect import MIN_CORNERS as MIN_BOARD_CORNERS
 from calibration.detect import BoardDetector, BoardPose, Detection
@@ -60,7 +59,7 @@ from calibration.solvers import (
     uncertainty,
     whitened_rms,
 )
-from calibration.workers import blas_single_threaded, map_ordered
+from calibration.workers import blas_single_threaded, default_workers, map_ordered
 from deftrack.core.errors import CalibrationError
 from deftrack.core.transforms import rotation_angle_deg, transform_error
 from deftrack.core.yamlio import read_yaml
@@ -310,20 +309,26 @@ class _Context:
     #: Per refinement, what its leave-one-out folds share (:class:`calibration.solvers.FoldStart`); a
     #: refinement without one has every fold fail.
     fold_starts: dict[str, FoldStart] = field(default_factory=dict)
+    n_images: int = 0
 
 
-def _solve_fold(name: str, obs: list[Observation], i: int, ctx: _Context) -> tuple[np.ndarray, np.ndarray]:
-    """(X, Y) of method ``name`` on ``obs`` without image i. A refinement starts from its full solution (the
-    joint refinement keeps the noise model the full solve fitted, a property of the robot and camera, not of
-    one image: its fold is one weighted solve; the pixel refinement starts from the corner noise it fitted)."""
-    if name in REFINEMENTS:
-        start = ctx.fold_starts.get(name)
-        if start is None:
-            raise CalibrationError(f"{name}: the noise model became singular (degenerate views)")
-        if name == REFINED:
-            return refine_held_out(obs, i, ctx.noise, ctx.setup, ctx.project, start)
-        return refine_pixels_held_out(obs, i, ctx.project, start)
+def _solve_fold(name: str, obs: list[Observation], i: int) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of the OpenCV method ``name`` on ``obs`` without image i."""
     return solve_opencv(name, obs[:i] + obs[i + 1:])
+
+
+def _refined_folds(name: str, ctx: _Context) -> list[tuple[np.ndarray, np.ndarray] | Exception]:
+    """Per image i, (X, Y) of refinement ``name`` without image i, or why that fold failed. Every fold starts
+    from the full solution (the joint refinement keeps the noise model the full solve fitted, a property of
+    the robot and camera, not of one image: its fold is one weighted solve; the pixel refinement starts from
+    the corner noise it fitted), all folds solved side by side."""
+    start = ctx.fold_starts.get(name)
+    if start is None:
+        n = ctx.n_images
+        return [CalibrationError(f"{name}: the noise model became singular (degenerate views)")] * n
+    if name == REFINED:
+        return refine_held_out(ctx.project, start)
+    return refine_pixels_held_out(ctx.project, start)
 
 
 def _evaluate(name: str, X: np.ndarray, Y: np.ndarray, obs: list[Observation], project: Projector) -> MethodResult:
@@ -335,16 +340,31 @@ def _fold_rms_px(result: MethodResult, obs: list[Observation], i: int | None, ct
                  ) -> float | None | list[float | None]:
     """The pixel RMS of image i's corners under ``result``'s method solved without image i (None when that
     fold fails). A refinement's fold starts from the full solution (and its fitted noise). With ``i`` None
-    (a pairwise closed form, :mod:`calibration.closed_forms`), every fold's figure, all folds in one pass."""
+    (a closed form of :mod:`calibration.closed_forms`, or a refinement), every fold's figure, all folds
+    in one pass."""
     if i is None:
-        folds = solve_hand_eye_subsets(result.name, obs, leave_one_out_subsets(len(obs)))
-        return [None if isinstance(f, CalibrationError) else float(per_sample_rms_px(*f, [obs[k]], ctx.project)[0])
-                for k, f in enumerate(folds)]
+        folds = (_refined_folds(result.name, ctx) if result.name in REFINEMENTS
+                 else solve_hand_eye_subsets(result.name, obs, leave_one_out_subsets(len(obs))))
+        return held_out_rms_px(folds, obs, ctx.project)
     try:
-        X, Y = _solve_fold(result.name, obs, i, ctx)
+        X, Y = _solve_fold(result.name, obs, i)
     except CalibrationError:
         return None
     return float(per_sample_rms_px(X, Y, [obs[i]], ctx.project)[0])
+
+
+def held_out_rms_px(folds: list[tuple[np.ndarray, np.ndarray] | Exception], obs: list[Observation],
+                    project: Projector) -> list[float | None]:
+    """Per image k, the pixel RMS of its corners under fold k's (X, Y) (None where the fold failed), every
+    image under its own fold's solution in one vectorised pass."""
+    ok = [k for k, f in enumerate(folds) if not isinstance(f, Exception)]
+    out: list[float | None] = [None] * len(folds)
+    if ok:
+        X = np.array([folds[k][0] for k in ok])
+        Y = np.array([folds[k][1] for k in ok])
+        for k, v in zip(ok, per_sample_rms_px(X, Y, [obs[k] for k in ok], project), strict=True):
+            out[k] = float(v)
+    return out
 
 
 def _context(setup: str, obs: list[Observation], project: Projector, options: SolveOptions,
@@ -355,7 +375,8 @@ def _context(setup: str, obs: list[Observation], project: Projector, options: So
     fitted = results.get(REFINED)
     pixels = results.get(REFINED_PX)
     return _Context(setup, project, fitted.noise if fitted is not None and fitted.noise is not None else stated,
-                    pixels.noise.pixel_sigma_px if pixels is not None and pixels.noise is not None else None)
+                    pixels.noise.pixel_sigma_px if pixels is not None and pixels.noise is not None else None,
+                    n_images=len(obs))
 
 
 def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Observation], project: Projector,
@@ -375,19 +396,26 @@ def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Ob
             pass  # its folds fail, as each fold's own whitening would
     todo = [r for r in results.values() if not r.error]
     n = len(obs)
-    # Every (method, fold) is independent: all of them side by side; a pairwise closed form is one job for
-    # all its folds. The numpy jobs (refinements, closed forms) hold Python's lock for most of their time
-    # and OpenCV's solvers release it, so the two kinds alternate: while one thread refines, another can
-    # run an OpenCV fold in parallel (numpy jobs first, the slowest).
-    numpy_jobs = [(r, i) for r in todo if r.name in REFINEMENTS for i in range(n)]
-    numpy_jobs += [(r, None) for r in todo if r.name in PAIRWISE_METHODS]
-    opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in PAIRWISE_METHODS
+    # Every (method, fold) is independent; a closed form (but Tsai's) or a refinement is one job for all its
+    # folds (solved stacked). The refinements' numpy holds Python's lock for most of its time and OpenCV's Tsai
+    # releases it, so the refinements go one after another on one thread while Tsai's folds, then the other
+    # closed forms (numpy too, but short), share the others: two numpy jobs side by side only take turns at
+    # the lock.
+    refinement_jobs = [(r, None) for r in todo if r.name in REFINEMENTS]
+    opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in SUBSET_METHODS
                    for i in range(n)]
-    jobs = [job for pair in itertools.zip_longest(numpy_jobs, opencv_jobs) for job in pair if job is not None]
+    closed_form_jobs = [(r, None) for r in todo if r.name in SUBSET_METHODS]
+    lanes = max(1, (default_workers() if options.workers is None else options.workers) - 1)
+    rest = opencv_jobs + closed_form_jobs
+    groups = [refinement_jobs] + [rest[k::lanes] for k in range(lanes)]
+
+    def run(group: list[tuple[MethodResult, int | None]]) -> list[float | None | list[float | None]]:
+        return [_fold_rms_px(r, obs, i, ctx) for r, i in group]
+
     rms: dict[tuple[str, int], float | None] = {}
-    for (r, i), value in zip(jobs, map_ordered(lambda job: _fold_rms_px(job[0], obs, job[1], ctx), jobs,
-                                               options.workers), strict=True):
-        rms.update({(r.name, k): v for k, v in enumerate(value)} if i is None else {(r.name, i): value})
+    for group, values in zip(groups, map_ordered(run, groups, options.workers), strict=True):
+        for (r, i), value in zip(group, values, strict=True):
+            rms.update({(r.name, k): v for k, v in enumerate(value)} if i is None else {(r.name, i): value})
     for r in todo:
         per_fold = [rms[(r.name, i)] for i in range(n)]
         r.loo_per_sample_px = None if any(v is None for v in per_fold) else np.array(per_fold)
