@@ -14,7 +14,7 @@ from calibration.closed_forms import SAMPLE_METHODS, SUBSET_METHODS, PairTerms, 
 from calibration.detect import Projector
 from calibration.model import constant_per_sample, invert_many, mean_transform
 from deftrack.core.errors import CalibrationError
-from deftrack.core.transforms import invert, make_transform
+from deftrack.core.transforms import invert, make_transform, rotvecs_to_matrices
 
 HAND_EYE_METHODS = {
     "tsai": cv2.CALIB_HAND_EYE_TSAI,
@@ -193,16 +193,9 @@ def solve_hand_eye_subsets(method: str, obs: list[Observation], subsets: np.ndar
 
 def _compose(T0: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """(S, 4, 4) T0 exp(delta) of (S, 4, 4) transforms and (S, 6) steps (rotation vector, translation): the
-    rotation by Rodrigues' formula as :func:`deftrack.core.transforms.rotvec_to_matrix` computes it."""
-    theta = np.sqrt(np.sum(delta[:, :3] ** 2, axis=1))
-    small = theta < 1e-12
-    k = delta[:, :3] / np.where(small, 1.0, theta)[:, None]
-    Kx = np.zeros((len(delta), 3, 3))
-    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    Kx[:, 1, 0], Kx[:, 2, 0], Kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    rotation by :func:`deftrack.core.transforms.rotvecs_to_matrices`."""
     E = np.zeros((len(delta), 4, 4))
-    E[:, :3, :3] = np.eye(3) + np.sin(theta)[:, None, None] * Kx + (1 - np.cos(theta))[:, None, None] * (Kx @ Kx)
-    E[small, :3, :3] = np.eye(3)
+    E[:, :3, :3] = rotvecs_to_matrices(delta[:, :3])
     E[:, :3, 3], E[:, 3, 3] = delta[:, 3:], 1.0
     return T0 @ E
 

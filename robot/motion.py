@@ -19,11 +19,16 @@ import math
 
 import numpy as np
 
-from deftrack.core.transforms import make_transform, matrix_to_rotvec, rotvec_to_matrix
+from deftrack.core.transforms import (
+    axis_angle_to_matrices,
+    make_transform,
+    matrix_to_rotvec,
+    rotvec_to_matrix,
+    rotvecs_to_matrices,
+)
 
 #: A rotation of 1 rad counts like this many metres of travel when timing a move (see the module doc).
 ROT_EQUIV_M = 0.1
-_EYE3 = np.eye(3)
 
 
 def relative_rotvec(T0: np.ndarray, T1: np.ndarray) -> np.ndarray:
@@ -83,15 +88,9 @@ def sample_lines(T_from: np.ndarray, targets: list[np.ndarray], step_m: float, s
     seg = np.repeat(np.arange(len(n)), n)
     k = np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n) + 1
     u = k / n[seg]
-    # Rodrigues of u * w per sample, as rotvec_to_matrix (the identity below 1e-12 rad).
+    # The rotation by u * w per sample, about the move's own axis (its angle scaled, the axis not renormalised).
     angle_s, A_s = angle[seg], A[seg]
-    th = u * angle_s
-    axis = W[seg] / np.where(angle_s > 0, angle_s, 1.0)[:, None]
-    K = np.zeros((len(seg), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = axis[:, 2], -axis[:, 1], axis[:, 0]
-    Rs = _EYE3 + np.sin(th)[:, None, None] * K + (1.0 - np.cos(th))[:, None, None] * (K @ K)
-    Rs[th < 1e-12] = _EYE3
+    Rs = axis_angle_to_matrices(W[seg] / np.where(angle_s > 0, angle_s, 1.0)[:, None], u * angle_s)
     T = np.zeros((len(seg), 4, 4))
     T[:, :3, :3] = A_s[:, :3, :3] @ Rs
     T[:, :3, 3] = (1.0 - u)[:, None] * A_s[:, :3, 3] + u[:, None] * Bm[seg, :3, 3]
@@ -142,14 +141,7 @@ class PosePolyline:
         u = np.where(span <= 0, 1.0, np.clip((s - self.s_nodes[j]) / np.where(span <= 0, 1.0, span), 0.0, 1.0))
         N = np.array(self.nodes)
         W = np.array(self.rotvecs)[j] * u[:, None]
-        theta = np.linalg.norm(W, axis=1)
-        k = W / np.where(theta < 1e-12, 1.0, theta)[:, None]
-        K = np.zeros((len(s), 3, 3))
-        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-        K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-        R = (np.eye(3) + np.sin(theta)[:, None, None] * K + (1 - np.cos(theta))[:, None, None] * (K @ K))
-        R = np.where((theta < 1e-12)[:, None, None], np.eye(3), R)
-        out[:, :3, :3] = N[j, :3, :3] @ R
+        out[:, :3, :3] = N[j, :3, :3] @ rotvecs_to_matrices(W)
         out[:, :3, 3] = (1.0 - u)[:, None] * N[j, :3, 3] + u[:, None] * N[j + 1, :3, 3]
         return out
 

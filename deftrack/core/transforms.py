@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+_EYE3 = np.eye(3)
+
 
 def check_transform(T: object, name: str = "transform", tol: float = 1e-4) -> np.ndarray:
     """Return ``T`` as a (4, 4) float array, or raise ValueError naming ``name`` and what is wrong."""
@@ -83,6 +85,23 @@ def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
     k = r / theta
     Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * (Kx @ Kx)
+
+
+def axis_angle_to_matrices(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(n, 3) unit rotation axes and (n,) angles, radians -> (n, 3, 3) rotation matrices by Rodrigues'
+    formula, as :func:`rotvec_to_matrix` computes one (the identity below 1e-12 rad, whatever the axis)."""
+    K = np.zeros((len(angle), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = axis[:, 2], -axis[:, 1], axis[:, 0]
+    R = _EYE3 + np.sin(angle)[:, None, None] * K + (1.0 - np.cos(angle))[:, None, None] * (K @ K)
+    R[angle < 1e-12] = _EYE3
+    return R
+
+
+def rotvecs_to_matrices(rotvecs: np.ndarray) -> np.ndarray:
+    """(n, 3) rotation vectors (axis * angle, radians) -> (n, 3, 3) rotation matrices (Rodrigues)."""
+    theta = np.linalg.norm(rotvecs, axis=1)
+    return axis_angle_to_matrices(rotvecs / np.where(theta < 1e-12, 1.0, theta)[:, None], theta)
 
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
