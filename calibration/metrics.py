@@ -58,14 +58,31 @@ def overall_rms_px(X: np.ndarray, Y: np.ndarray, obs: list[Observation], project
 def motion_geometry(Gs: list[np.ndarray]) -> dict:
     """Spread of the robot's rotations: the largest rotation between two samples (deg) and how far the
     rotation axes leave a single axis (second / first singular value of the angle-weighted axes, 0..1)."""
-    vecs, largest = [], 0.0
-    for a, b in itertools.combinations(Gs, 2):
-        R = a[:3, :3] @ b[:3, :3].T
-        v = matrix_to_rotvec(R)
-        largest = max(largest, float(np.degrees(np.linalg.norm(v))))
-        vecs.append(v)
-    if not vecs:
+    vecs = pair_rotvecs(Gs)
+    if not len(vecs):
         return {"max_rotation_deg": 0.0, "axis_spread": 0.0}
-    s = np.linalg.svd(np.array(vecs), compute_uv=False)
+    # Each length as np.linalg.norm takes one vector's (a dot product; the row-wise norm sums otherwise).
+    largest = max(0.0, float(np.degrees(max(np.linalg.norm(v) for v in vecs))))
+    s = np.linalg.svd(vecs, compute_uv=False)
     spread = float(s[1] / s[0]) if s[0] > 1e-12 else 0.0
     return {"max_rotation_deg": largest, "axis_spread": spread}
+
+
+def pair_rotvecs(Gs: list[np.ndarray]) -> np.ndarray:
+    """(n (n - 1) / 2, 3) the rotation vector of R_a R_b^T for every pair a < b of the poses (4, 4), in
+    :func:`itertools.combinations` order: :func:`deftrack.core.transforms.matrix_to_rotvec`'s arithmetic
+    for all pairs at once (its own code for the pairs near 0 or pi, where it takes another branch)."""
+    pairs = list(itertools.combinations(range(len(Gs)), 2))
+    if not pairs:
+        return np.zeros((0, 3))
+    a, b = np.array(pairs).T
+    Rs = np.array(Gs, dtype=float)[:, :3, :3]
+    R = Rs[a] @ np.swapaxes(Rs[b], 1, 2)
+    cos = np.clip((R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos)
+    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    special = (theta < 1e-9) | (np.pi - theta < 1e-6)
+    vecs = w / (2.0 * np.sin(np.where(special, 1.0, theta)))[:, None] * theta[:, None]
+    for k in np.flatnonzero(special):
+        vecs[k] = matrix_to_rotvec(R[k])
+    return vecs

@@ -57,7 +57,7 @@ from calibration.solvers import (
     solve_hand_eye_subsets,
     solve_opencv,
     uncertainty,
-    whitened_rms,
+    whitened_rms_many,
 )
 from calibration.workers import blas_single_threaded, default_workers, map_ordered
 from deftrack.core.errors import CalibrationError
@@ -460,9 +460,11 @@ def solve_observations(setup: str, obs: list[Observation], project: Projector,
         except CalibrationError as exc:
             results[name] = MethodResult(name, error=str(exc))
     scored = _context(setup, obs, project, options, results)
-    for r in results.values():
-        if not r.error:
-            r.score = float(np.sqrt(np.mean(whitened_rms(obs, r.X, r.Y, project, scored.noise, setup) ** 2)))
+    done = [r for r in results.values() if not r.error]
+    if done:  # every solution scored in one pass
+        per_image = whitened_rms_many(obs, [r.X for r in done], [r.Y for r in done], project, scored.noise, setup)
+        for r, w in zip(done, per_image, strict=True):
+            r.score = float(np.sqrt(np.mean(w ** 2)))
     if options.leave_one_out if leave_one_out is None else leave_one_out:
         add_leave_one_out(setup, results, obs, project, options)
     return results

@@ -3,7 +3,7 @@ refinement of X and Y by reprojection error over every image (see :mod:`calibrat
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -437,19 +437,28 @@ def _fit_robot_var(views: Views, X: np.ndarray, Y: np.ndarray, project: Projecto
     count = 2 * views.counts
     s2 = sig_px ** 2
 
-    def nll(log_scale: np.ndarray) -> float:
-        var = floor_var * np.repeat(np.exp(2.0 * log_scale), 3)
-        M = s2 * np.diag(1.0 / var) + JtJ
-        quad = (rtr - np.einsum("ni,ni->n", Jtr, np.linalg.solve(M, Jtr[..., None])[..., 0])) / s2
-        logdet = count * np.log(s2) + np.linalg.slogdet(np.eye(6) + (var[:, None] * JtJ) / s2)[1]
-        return float(0.5 * np.sum(quad + logdet))
+    def nll_many(log_scales: np.ndarray) -> np.ndarray:
+        # (P,) the likelihood at each of (P, 2) log-scales: the 6 x 6 solves and determinants of every point
+        # in one call each (numpy's per-call cost is most of theirs), the rest per point as for one.
+        var = floor_var * np.repeat(np.exp(2.0 * log_scales), 3, axis=1)
+        D = np.zeros((len(var), 6, 6))
+        D[:, np.arange(6), np.arange(6)] = s2 * (1.0 / var)
+        solved = np.linalg.solve(D[:, None] + JtJ, np.broadcast_to(Jtr[..., None], (len(var), *Jtr.shape, 1)))
+        logdets = np.linalg.slogdet(np.eye(6) + (var[:, None, :, None] * JtJ) / s2)[1]
+        out = np.empty(len(var))
+        for k in range(len(var)):
+            quad = (rtr - np.einsum("ni,ni->n", Jtr, solved[k, ..., 0])) / s2
+            out[k] = float(0.5 * np.sum(quad + (count * np.log(s2) + logdets[k])))
+        return out
 
     upper = 0.5 * np.log(np.maximum(_CAP_VAR[[0, 3]] / floor_var[[0, 3]], 1.0))
-    return floor_var * np.repeat(np.exp(2.0 * _minimize_in_box(nll, np.zeros(2), upper)), 3)
+    best = _minimize_in_box(lambda x: float(nll_many(x[None])[0]), np.zeros(2), upper, f_many=nll_many)
+    return floor_var * np.repeat(np.exp(2.0 * best), 3)
 
 
 def _minimize_in_box(f: Callable[[np.ndarray], float], lo: np.ndarray, hi: np.ndarray,
-                     step_tol: float = 1e-9, max_iterations: int = 100) -> np.ndarray:
+                     step_tol: float = 1e-9, max_iterations: int = 100,
+                     f_many: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
     """The minimiser of a smooth function ``f`` of a few variables within the box [lo, hi], from ``lo``:
     projected Newton steps (gradient and Hessian by central differences; a variable held at a bound its
     gradient pushes against is left out of the step), each halved until ``f`` decreases, until a step moves
@@ -461,15 +470,18 @@ def _minimize_in_box(f: Callable[[np.ndarray], float], lo: np.ndarray, hi: np.nd
     fx = f(x)
     k = len(x)
     E = np.eye(k) * h
+    pairs = [(a, b) for a in range(k) for b in range(a + 1, k)]
     for _ in range(max_iterations):
-        f_plus = np.array([f(x + e) for e in E])
-        f_minus = np.array([f(x - e) for e in E])
+        # Every point of the difference stencil evaluated in one call of f_many when given.
+        stencil = ([x + e for e in E] + [x - e for e in E]
+                   + [p for a, b in pairs for p in (x + E[a] + E[b], x + E[a] - E[b], x - E[a] + E[b],
+                                                   x - E[a] - E[b])])
+        values = f_many(np.array(stencil)) if f_many is not None else np.array([f(p) for p in stencil])
+        f_plus, f_minus, f_cross = values[:k], values[k:2 * k], values[2 * k:].reshape(-1, 4)
         g = (f_plus - f_minus) / (2.0 * h)
         H = np.diag((f_plus - 2.0 * fx + f_minus) / (h * h))
-        for a in range(k):
-            for b in range(a + 1, k):
-                H[a, b] = H[b, a] = (f(x + E[a] + E[b]) - f(x + E[a] - E[b]) - f(x - E[a] + E[b])
-                                     + f(x - E[a] - E[b])) / (4.0 * h * h)
+        for (a, b), c in zip(pairs, f_cross, strict=True):
+            H[a, b] = H[b, a] = (c[0] - c[1] - c[2] + c[3]) / (4.0 * h * h)
         free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
         if not np.any(free):
             break
@@ -607,7 +619,14 @@ def _whitener(views: Views, X: np.ndarray, Y: np.ndarray, project: Projector, si
     :meth:`Whitening.without`, whose folds raise it when they keep such an image)."""
     if np.all(robot_var <= _EXACT_VAR):
         return Whitening(views, None, None, sig_px)
-    J, base = _corner_jacobian(views, invert(X), Y, project, setup)
+    return _whitening_at(views, invert(X), Y, project, sig_px, robot_var, setup, all_images)
+
+
+def _whitening_at(views: Views, X_inv: np.ndarray, Y: np.ndarray, project: Projector, sig_px: float,
+                  robot_var: np.ndarray, setup: str, all_images: bool) -> Whitening:
+    """:func:`_whitener` from inv(X) (4, 4), or (n, 4, 4) one per image, and Y as :func:`_corner_jacobian`
+    takes them (the robot not taken as exact)."""
+    J, base = _corner_jacobian(views, X_inv, Y, project, setup)
     finite = views.per_image(np.all(np.isfinite(base), axis=1) & np.all(np.isfinite(J), axis=(1, 2))) == views.counts
     if not (all_images or np.all(finite)):
         raise np.linalg.LinAlgError("corners projected to NaN")
@@ -634,14 +653,30 @@ def whitened_rms(obs: list[Observation], X: np.ndarray, Y: np.ndarray, project: 
     """(n,) per image: the RMS of its corner residuals whitened by the noise model (1 when the residuals
     are as large as the model predicts). The pixel RMS counts a whole-image shift that the robot's pose
     error explains as fully as corner noise; this measure discounts exactly what the robot noise explains."""
-    views = Views.of(obs)
-    try:
-        whiten = _whitener(views, X, Y, project, max(noise.pixel_sigma_px, 1e-3), _robot_var(noise), setup)
-    except np.linalg.LinAlgError:
-        # Corners projected to NaN (the board behind the camera): a solution that cannot predict them.
-        return np.full(len(obs), np.inf)
-    w = whiten(predict_px(views, X, Y, project) - views.points_px)
-    return np.sqrt(views.per_image(np.sum(w * w, axis=1)) / (2.0 * views.counts))
+    return whitened_rms_many(obs, [X], [Y], project, noise, setup)[0]
+
+
+def whitened_rms_many(obs: list[Observation], Xs: Sequence[np.ndarray], Ys: Sequence[np.ndarray],
+                      project: Projector, noise: NoiseModel, setup: str) -> np.ndarray:
+    """(K, n) :func:`whitened_rms` of each of K solutions (X, Y) (4, 4), all in one pass over K copies of
+    the images (each copy's blocks are its own: the same arithmetic as K passes, in far fewer numpy calls)."""
+    K, n = len(Xs), len(obs)
+    views = Views.of(list(obs) * K)
+    # inv(X) and Y per image of each copy (each inverse as the single-solution pass takes it).
+    X_inv = np.repeat(np.array([invert(X) for X in Xs]), n, axis=0)
+    Y_all = np.repeat(np.array(Ys, dtype=float), n, axis=0)
+    sig_px, robot_var = max(noise.pixel_sigma_px, 1e-3), _robot_var(noise)
+    if np.all(robot_var <= _EXACT_VAR):
+        whiten = Whitening(views, None, None, sig_px)
+        finite = np.ones(K * n, dtype=bool)
+    else:
+        whiten = _whitening_at(views, X_inv, Y_all, project, sig_px, robot_var, setup, all_images=True)
+        finite = whiten.finite
+    w = whiten(project.many(X_inv @ views.G @ Y_all, views.points_board_m, views.index) - views.points_px)
+    out = np.sqrt(views.per_image(np.sum(w * w, axis=1)) / (2.0 * views.counts)).reshape(K, n)
+    # Corners projected to NaN (the board behind the camera): a solution that cannot predict them.
+    out[~np.all(finite.reshape(K, n), axis=1)] = np.inf
+    return out
 
 
 def _huber_weights(r: np.ndarray, f_scale: float) -> np.ndarray:
