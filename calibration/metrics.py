@@ -9,7 +9,7 @@ import numpy as np
 from calibration.detect import Projector
 from calibration.model import constant_per_sample, invert_many
 from calibration.solvers import Observation, Views, predict_px
-from deftrack.core.transforms import matrix_to_rotvec
+from deftrack.core.transforms import matrices_to_rotvecs
 
 
 def axxb_residuals(X: np.ndarray, obs: list[Observation]) -> tuple[float, float]:
@@ -70,19 +70,10 @@ def motion_geometry(Gs: list[np.ndarray]) -> dict:
 
 def pair_rotvecs(Gs: list[np.ndarray]) -> np.ndarray:
     """(n (n - 1) / 2, 3) the rotation vector of R_a R_b^T for every pair a < b of the poses (4, 4), in
-    :func:`itertools.combinations` order: :func:`deftrack.core.transforms.matrix_to_rotvec`'s arithmetic
-    for all pairs at once (its own code for the pairs near 0 or pi, where it takes another branch)."""
+    :func:`itertools.combinations` order (:func:`deftrack.core.transforms.matrices_to_rotvecs`)."""
     pairs = list(itertools.combinations(range(len(Gs)), 2))
     if not pairs:
         return np.zeros((0, 3))
     a, b = np.array(pairs).T
     Rs = np.array(Gs, dtype=float)[:, :3, :3]
-    R = Rs[a] @ np.swapaxes(Rs[b], 1, 2)
-    cos = np.clip((R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
-    special = (theta < 1e-9) | (np.pi - theta < 1e-6)
-    vecs = w / (2.0 * np.sin(np.where(special, 1.0, theta)))[:, None] * theta[:, None]
-    for k in np.flatnonzero(special):
-        vecs[k] = matrix_to_rotvec(R[k])
-    return vecs
+    return matrices_to_rotvecs(Rs[a] @ np.swapaxes(Rs[b], 1, 2))

@@ -22,6 +22,7 @@ import numpy as np
 from deftrack.core.transforms import (
     axis_angle_to_matrices,
     make_transform,
+    matrices_to_rotvecs,
     matrix_to_rotvec,
     rotvec_to_matrix,
     rotvecs_to_matrices,
@@ -63,16 +64,7 @@ def sample_line(T0: np.ndarray, T1: np.ndarray, step_m: float,
 
 def _rotvecs_between(R0: np.ndarray, R1: np.ndarray) -> np.ndarray:
     """(M, 3) :func:`relative_rotvec` of M pairs of rotations (M, 3, 3), as that gives them."""
-    R = np.einsum("mji,mjk->mik", R0, R1)
-    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
-    small = theta < 1e-9
-    scale = np.where(small, 0.5, theta / (2.0 * np.sin(np.where(small, 1.0, theta))))
-    W = vee * scale[:, None]
-    for m in np.flatnonzero(np.pi - theta < 1e-6):  # near a half turn: the scalar form's symmetric-part axis
-        W[m] = matrix_to_rotvec(R[m])
-    return W
+    return matrices_to_rotvecs(np.einsum("mji,mjk->mik", R0, R1))
 
 
 def sample_lines(T_from: np.ndarray, targets: list[np.ndarray], step_m: float, step_rad: float = 0.05

@@ -121,6 +121,19 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     return w / (2.0 * np.sin(theta)) * theta
 
 
+def matrices_to_rotvecs(R: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotation matrices -> (n, 3) rotation vectors, angles in [0, pi], all at once; near a half
+    turn each by :func:`matrix_to_rotvec` (its axis from the symmetric part)."""
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos)
+    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    small = theta < 1e-9
+    W = vee * np.where(small, 0.5, theta / (2.0 * np.sin(np.where(small, 1.0, theta))))[:, None]
+    for m in np.flatnonzero(np.pi - theta < 1e-6):
+        W[m] = matrix_to_rotvec(R[m])
+    return W
+
+
 def pose_vector_to_matrix(pose: np.ndarray) -> np.ndarray:
     """UR pose vector ``[x, y, z, rx, ry, rz]`` (m, rad) -> (4, 4) transform."""
     p = np.asarray(pose, dtype=float).reshape(6)

@@ -92,3 +92,25 @@ def test_look_at_points_the_optical_axis_at_the_target_and_rolls_to_image_down()
         assert R[:, 1] @ down > 0 and abs(R[:, 0] @ down) < 1e-9
     with pytest.raises(ValueError, match="parallel to the optical axis"):
         tf.look_at([0, 0, 1], [0, 0, 0], [0, 0, 5])
+
+
+def test_batched_rotations_equal_the_one_at_a_time_forms():
+    """rotvecs_to_matrices / matrices_to_rotvecs against rotvec_to_matrix / matrix_to_rotvec per item, with
+    zero, tiny and half-turn rotations among random ones."""
+    rng = np.random.default_rng(7)
+    axes = rng.normal(size=(400, 3))
+    axes /= np.linalg.norm(axes, axis=1)[:, None]
+    angles = rng.uniform(0.0, np.pi, 400)
+    angles[:20], angles[20:40], angles[40:60] = 0.0, 1e-13, np.pi - rng.uniform(0.0, 1e-7, 20)
+    rotvecs = axes * angles[:, None]
+    R = tf.rotvecs_to_matrices(rotvecs)
+    R_one = np.array([tf.rotvec_to_matrix(r) for r in rotvecs])
+    assert np.abs(R - R_one).max() <= 1e-15
+    assert np.abs(tf.axis_angle_to_matrices(axes, angles) - R_one).max() <= 1e-15
+    assert np.array_equal(R[:40], np.broadcast_to(np.eye(3), (40, 3, 3)))  # below 1e-12 rad: the identity
+    back = tf.matrices_to_rotvecs(R_one)
+    back_one = np.array([tf.matrix_to_rotvec(m) for m in R_one])
+    assert np.abs(back - back_one).max() <= 1e-15
+    assert np.array_equal(back[40:60], back_one[40:60])  # near a half turn: the one-at-a-time form itself
+    # and both round trips agree with the input (angles in [0, pi], so no sign ambiguity below pi)
+    assert np.abs(back[60:] - rotvecs[60:]).max() <= 1e-9
