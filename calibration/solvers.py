@@ -615,8 +615,8 @@ class Whitening:
 def _whitener(views: Views, X: np.ndarray, Y: np.ndarray, project: Projector, sig_px: float,
               robot_var: np.ndarray, setup: str, all_images: bool = False) -> Whitening:
     """The whitening of every image's corners under ``sig_px^2 I + J S J^T`` at (X, Y). Raises
-    ``LinAlgError`` when an image's corners project to NaN, unless ``all_images`` (for
-    :meth:`Whitening.without`, whose folds raise it when they keep such an image)."""
+    ``LinAlgError`` when an image's corners project to NaN, unless ``all_images`` (for the
+    leave-one-out folds, which fail when they keep such an image: :meth:`FoldStart.usable_folds`)."""
     if np.all(robot_var <= _EXACT_VAR):
         return Whitening(views, None, None, sig_px)
     return _whitening_at(views, invert(X), Y, project, sig_px, robot_var, setup, all_images)
@@ -631,7 +631,7 @@ def _whitening_at(views: Views, X_inv: np.ndarray, Y: np.ndarray, project: Proje
     if not (all_images or np.all(finite)):
         raise np.linalg.LinAlgError("corners projected to NaN")
     U = views.padded(J * np.sqrt(robot_var))
-    U[~finite] = 0.0  # only with all_images: such an image's block is never used (see Whitening.without)
+    U[~finite] = 0.0  # only with all_images: such an image's block is never used (see FoldStart.usable_folds)
     d2, V = np.linalg.eigh(np.swapaxes(U, 1, 2) @ U)
     q = np.sqrt(sig_px ** 2 + np.clip(d2, 0.0, None))
     M = (V * (1.0 / (sig_px * q * (q + sig_px)))[:, None, :]) @ np.swapaxes(V, 1, 2)
