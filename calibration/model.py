@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from deftrack.core.transforms import invert, make_transform
+from deftrack.core.transforms import invert
 
 
 def setup_error(setup: object, error: type[Exception] = ValueError, origin: str = "") -> Exception:
@@ -50,19 +50,36 @@ def predict_camera_board(X: np.ndarray, G: np.ndarray, Y: np.ndarray) -> np.ndar
 
 
 def constant_per_sample(X: np.ndarray, Gs: list[np.ndarray], Cs: list[np.ndarray],
-                        Gs_inv: list[np.ndarray] | None = None) -> list[np.ndarray]:
-    """Y_i = inv(G_i) @ X @ C_i: the constant transform as each sample alone implies it (``Gs_inv``: the
-    inverses, when the caller has them already)."""
-    Gs_inv = [invert(G) for G in Gs] if Gs_inv is None else Gs_inv
-    return [G_inv @ X @ C for G_inv, C in zip(Gs_inv, Cs, strict=True)]
+                        Gs_inv: list[np.ndarray] | None = None) -> np.ndarray:
+    """(n, 4, 4) Y_i = inv(G_i) @ X @ C_i: the constant transform as each sample alone implies it (``Gs_inv``:
+    the inverses, when the caller has them already)."""
+    G_inv = np.array([invert(G) for G in Gs] if Gs_inv is None else Gs_inv, dtype=float)
+    return G_inv @ np.asarray(X, dtype=float)[None] @ np.asarray(Cs, dtype=float)
+
+
+def mean_constants(X: np.ndarray, G_inv: np.ndarray, C: np.ndarray, subsets: np.ndarray) -> np.ndarray:
+    """(m, 4, 4) per subset k (``subsets`` (m, s) sample indices) the chordal mean of its samples' Y_i =
+    inv(G_i) @ X_k @ C_i (:func:`constant_per_sample`, :func:`mean_transforms`), X (m, 4, 4), G_inv and C
+    (n, 4, 4): every subset in one batched pass (each product, sum and decomposition the one of a subset alone)."""
+    return mean_transforms(G_inv[subsets] @ X[:, None] @ C[subsets])
 
 
 def mean_transform(Ts: list[np.ndarray]) -> np.ndarray:
     """(4, 4) chordal mean of rigid transforms: rotations projected back onto SO(3), translations averaged."""
-    M = np.sum([T[:3, :3] for T in Ts], axis=0)
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return make_transform(U @ D @ Vt, np.mean([T[:3, 3] for T in Ts], axis=0))
+    return mean_transforms(np.asarray(Ts, dtype=float)[None])[0]
+
+
+def mean_transforms(Ts: np.ndarray) -> np.ndarray:
+    """(m, 4, 4) :func:`mean_transform` of each of m sets of s transforms (m, s, 4, 4), all in one pass."""
+    U, _, Vt = np.linalg.svd(Ts[:, :, :3, :3].sum(axis=1))
+    D = np.zeros((len(Ts), 3, 3))
+    D[:, 0, 0] = D[:, 1, 1] = 1.0
+    D[:, 2, 2] = np.sign(np.linalg.det(U @ Vt))
+    out = np.zeros((len(Ts), 4, 4))
+    out[:, :3, :3] = U @ D @ Vt
+    out[:, :3, 3] = Ts[:, :, :3, 3].mean(axis=1)
+    out[:, 3, 3] = 1.0
+    return out
 
 
 def invert_many(T: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 
 from calibration.closed_forms import SAMPLE_METHODS, SUBSET_METHODS, PairTerms, SampleTerms
 from calibration.detect import Projector
-from calibration.model import constant_per_sample, invert_many, mean_transform
+from calibration.model import constant_per_sample, invert_many, mean_constants, mean_transform
 from deftrack.core.errors import CalibrationError
 from deftrack.core.transforms import invert, make_transform, rotvecs_to_matrices
 
@@ -113,13 +113,29 @@ def predict_px(views: Views, X: np.ndarray, Y: np.ndarray, project: Projector,
 
 
 def _checked(X: np.ndarray, Y: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
-    for T in (X, Y):
-        if not np.all(np.isfinite(T)):
-            raise CalibrationError(f"{name}: the solver returned NaN")
-        R = T[:3, :3]
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-3 or np.linalg.det(R) < 0:
-            raise CalibrationError(f"{name}: the solver returned an invalid rotation")
+    error = _check_many(X[None], Y[None], name)[0]
+    if error is not None:
+        raise error
     return X, Y
+
+
+def _check_many(X: np.ndarray, Y: np.ndarray, name: str) -> list[CalibrationError | None]:
+    """Per solution k of (K, 4, 4) X and Y, None or why it is no solution: NaN entries, or a rotation that is
+    not one (X is checked first, then Y, each for NaN first), all K in one pass."""
+    reasons = []
+    for T in (X, Y):
+        R = T[:, :3, :3]
+        finite = np.all(np.isfinite(T), axis=(1, 2))
+        with np.errstate(invalid="ignore"):
+            rotation = ((np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2)) <= 1e-3)
+                        & ~(np.linalg.det(np.where(finite[:, None, None], R, 0.0)) < 0))
+        reasons += [~finite, ~rotation]
+    messages = ("the solver returned NaN", "the solver returned an invalid rotation") * 2
+    out: list[CalibrationError | None] = []
+    for k in range(len(X)):
+        first = next((m for bad, m in zip(reasons, messages, strict=True) if bad[k]), None)
+        out.append(None if first is None else CalibrationError(f"{name}: {first}"))
+    return out
 
 
 def solve_opencv(method: str, obs: list[Observation]) -> tuple[np.ndarray, np.ndarray]:
@@ -177,17 +193,13 @@ def solve_hand_eye_subsets(method: str, obs: list[Observation], subsets: np.ndar
         Xs, ok = PairTerms(G_inv, C).solve(method, subsets)
     except np.linalg.LinAlgError:  # the motions leave the equations singular (e.g. one rotation axis only)
         return singular
-    out = []
-    for X, good, subset in zip(Xs, ok, subsets, strict=True):
-        if not good:
-            out.append(CalibrationError(f"{method}: the solver returned NaN or no rotation"))
-            continue
-        Y = mean_transform(constant_per_sample(X, [obs[i].G for i in subset], [obs[i].C for i in subset],
-                                               [obs[i].G_inv for i in subset]))
-        try:
-            out.append(_checked(X, Y, method))
-        except CalibrationError as exc:
-            out.append(exc)
+    # Y averaged over each subset's samples, every subset whose X could be read in one pass.
+    good = np.flatnonzero(ok)
+    Ys = mean_constants(Xs[good], G_inv, C, np.asarray(subsets)[good])
+    errors = _check_many(Xs[good], Ys, method)
+    out = [CalibrationError(f"{method}: the solver returned NaN or no rotation")] * len(subsets)
+    for k, Y, error in zip(good, Ys, errors, strict=True):
+        out[k] = error if error is not None else (Xs[k], Y)
     return out
 
 
@@ -844,16 +856,14 @@ def _refine_many(problems: _Problems, X0: np.ndarray, Y0: np.ndarray, project: P
             if np.max(np.abs(step)) < step_tol or gain <= _COST_TOL * cost1:
                 active[k] = False
     rms = np.array([float(np.sqrt(np.mean(rk * rk))) for rk in r])
+    invalid = _check_many(X, Y, REFINED)
     for k in range(K):
         if errors[k] is not None:
             continue
         if not np.isfinite(cost[k]):
             errors[k] = CalibrationError(f"{REFINED}: the joint refinement did not converge (residuals not finite)")
             continue
-        try:
-            X[k], Y[k] = _checked(X[k], Y[k], REFINED)
-        except CalibrationError as exc:
-            errors[k] = exc
+        errors[k] = invalid[k]
     return X, Y, rms, errors
 
 

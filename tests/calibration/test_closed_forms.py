@@ -9,8 +9,14 @@ import numpy as np
 import pytest
 
 from calibration.closed_forms import PAIRWISE_METHODS, SAMPLE_METHODS, leave_one_out_subsets
-from calibration.model import constant_per_sample, mean_transform
-from calibration.solvers import HAND_EYE_METHODS, ROBOT_WORLD_METHODS, Observation, solve_hand_eye_subsets
+from calibration.model import constant_per_sample, mean_constants, mean_transform
+from calibration.solvers import (
+    HAND_EYE_METHODS,
+    ROBOT_WORLD_METHODS,
+    Observation,
+    _check_many,
+    solve_hand_eye_subsets,
+)
 from deftrack.core.transforms import invert, make_transform, rotvec_to_matrix
 
 #: Measured: at most 3e-15 apart (entries of X: rotation, metres); the bound leaves room for rounding only.
@@ -89,3 +95,31 @@ def test_leave_one_out_subsets_leave_each_sample_out_once() -> None:
     assert folds.shape == (5, 4)
     for k, fold in enumerate(folds):
         assert k not in fold and list(fold) == sorted(set(range(5)) - {k})
+
+
+
+def test_batched_means_of_every_fold_equal_the_one_at_a_time_ones() -> None:
+    """mean_constants (every fold's Y averaged in one pass) gives exactly each fold's own
+    mean_transform(constant_per_sample(...)); _check_many gives each solution's verdict."""
+    obs = _motions(15, 0.5, 2e-3, 4)
+    folds = leave_one_out_subsets(len(obs))
+    rng = np.random.default_rng(5)
+    Xs = np.array([make_transform(rotvec_to_matrix(rng.normal(0.0, 1.0, 3)), rng.normal(0.0, 0.1, 3))
+                   for _ in folds])
+    G_inv, C = np.array([o.G_inv for o in obs]), np.array([o.C for o in obs])
+    batched = mean_constants(Xs, G_inv, C, folds)
+    for X, subset, Y in zip(Xs, folds, batched, strict=True):
+        part = [obs[i] for i in subset]
+        alone = mean_transform(constant_per_sample(X, [o.G for o in part], [o.C for o in part],
+                                                   [o.G_inv for o in part]))
+        assert np.array_equal(Y, alone)
+    bad = batched.copy()
+    bad[1, 0, 0] = np.nan
+    bad[2, :3, :3] = -bad[2, :3, :3]  # det -1
+    bad[3, :3, :3] *= 1.01  # not orthonormal
+    Xs[4, 1, 1] = np.nan  # X is checked before Y
+    Xs[4, :3, 3] = np.inf
+    verdicts = [None if v is None else str(v) for v in _check_many(Xs, bad, "m")]
+    nan, rotation = "m: the solver returned NaN", "m: the solver returned an invalid rotation"
+    assert verdicts[:6] == [None, nan, rotation, rotation, nan, None]
+    assert all(v is None for v in verdicts[6:])
