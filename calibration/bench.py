@@ -6,17 +6,17 @@ of the solved transform, medians over seeds, for both set-ups.
     taskset -c 0,1 python -m calibration.bench --speed --baseline-tree /tmp/base
 
 ``--speed`` times ``solve`` (reading the set, detection, every method, leave-one-out) on one synthetic
-20-sample set, each run in a fresh process, with the BLAS library's default threads and with one, and
-(this tree) with one solve thread instead of one per CPU; ``--baseline-tree`` runs the same on the same
-data with the code of another checkout (the path before a change) side by side and prints how far apart
-their leave-one-out figures are. Medians and the load average: the machine may be shared and its
-timings noisy. ``wall_s`` is the solve's own time (reading the set included, imports not); ``import_s``
-the imports before it and ``process_s`` the whole fresh process of that timing script. A cold run
-detects every image (an empty detection cache), a warm one finds every detection cached. Then the
-command itself, ``deftrack-calibrate solve SET --out FILE`` (``calibration.cli.main``, as its console
-script runs it: every import it makes, the table and the file written), in fresh processes with a cold
-cache, this tree's and the baseline's alternately: wall and CPU time of the whole process, median and
-fastest.
+20-sample set, each run in a fresh process, with the BLAS library's default threads and with one, and (this
+tree) with one solve worker instead of one per CPU (no threads, no forked processes); ``--baseline-tree`` runs
+the same on the same data with the code of another checkout (the path before a change) side by side and prints
+how far apart their leave-one-out figures are. Medians and the load average: the machine may be shared and its
+timings noisy. ``wall_s`` is the solve's own time (reading the set included, imports not), ``cpu_s`` its CPU
+time and that of the processes it forks; ``import_s`` the imports before it and ``process_s`` the whole fresh
+process of that timing script. A cold run detects every image (an empty detection cache), a warm one finds
+every detection cached. Then the command itself, ``deftrack-calibrate solve SET --out FILE``
+(``calibration.cli.main``, as its console script runs it: every import it makes, the table and the file
+written), in fresh processes with a cold cache, this tree's and the baseline's alternately: wall and CPU time
+of the whole process, median and fastest.
 
 Data: rendered views of the 10 x 7 ChArUco board (640 x 480, image noise putting corners about 0.2 px
 RMS off), robot poses with 0.05 mm / 0.01 deg noise per axis.
@@ -87,7 +87,7 @@ def run(setups: tuple[str, ...], seeds: int, samples: int, noise_sigma: float, r
 #: One timed solve, run in a fresh interpreter with the tree under test first on the path; argv[3], when
 #: given, is the number of threads (``SolveOptions.workers``, which older trees do not have).
 _TIMED_SOLVE = """
-import json, sys, time
+import json, os, sys, time
 t_start = time.perf_counter()
 import numpy as np
 import calibration.solve as solve_module
@@ -106,11 +106,15 @@ def timed(name, fn):
     return call
 solve_module.detect_samples = timed("detect_s", solve_module.detect_samples)
 solve_module.add_leave_one_out = timed("loo_s", solve_module.add_leave_one_out)
-t0, c0 = time.perf_counter(), time.process_time()
+def cpu_s():
+    # This process's and its waited-for children's (a solve's forked workers) user and system time.
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+t0, c0 = time.perf_counter(), cpu_s()
 dataset = load_dataset(sys.argv[1])
 options = SolveOptions() if len(sys.argv) < 4 else SolveOptions(workers=int(sys.argv[3]))
 report = solve_dataset(dataset, options)
-wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+wall, cpu = time.perf_counter() - t0, cpu_s() - c0
 dt, dr = transform_error(report.X, np.array(json.loads(sys.argv[2])))
 print(json.dumps({"wall_s": wall, "cpu_s": cpu, "import_s": t0 - t_start, "method": report.method,
                   "error_mm": dt * 1000.0, "error_deg": dr, "loo_px": report.best.loo_rms_px, **phases,
@@ -211,12 +215,14 @@ def print_speed(res: dict, samples: int, load_before: tuple, load_after: tuple) 
               f"{min(r['wall_s'] for r in runs):>9.2f}{med['detect_s']:>9.2f}{med['loo_s']:>7.2f}"
               f"{med['import_s']:>9.2f}{med['process_s']:>10.2f}{min(r['process_s'] for r in runs):>9.2f}"
               f"{runs[-1]['method']:>10}{med['loo_px']:>8.3f}{med['error_mm']:>8.3f}{med['error_deg']:>8.4f}")
-    print("wall_s, cpu_s: reading the set and solving (the solve's own figure, imports not counted); detect_s: "
-          "reading and detecting the images; loo_s: the leave-one-out folds; the rest of wall_s is the solves on "
-          "all images and the checks; import_s: importing numpy, OpenCV and the solve's modules; process_s: the "
-          "whole fresh process of the timing script (interpreter start, imports, solve, exit); min_wall, min_proc: "
-          "the fastest run's. Wall times, medians. cache: cold = an empty detection cache every run (every image "
-          "detected), warm = every image's detection already cached by an earlier run")
+    print("wall_s, cpu_s: reading the set and solving (the solve's own figure, imports not counted; cpu_s with "
+          "the processes it forks); detect_s: reading and detecting the images; loo_s: the leave-one-out folds "
+          "(the closed forms' start beside the solves on all images: loo_s is what is left of them); the rest "
+          "of wall_s is the solves on all images and the checks; import_s: importing numpy, OpenCV and the "
+          "solve's modules; process_s: the whole fresh process of the timing script (interpreter start, "
+          "imports, solve, exit); min_wall, min_proc: the fastest run's. Wall times, medians. cache: cold = an "
+          "empty detection cache every run (every image detected), warm = every image's detection already "
+          "cached by an earlier run")
     firsts = {key[0]: runs[0] for key, runs in res.items()}
     if "baseline" in firsts and "loo_all" in firsts["baseline"]:
         this, base = firsts["this"]["loo_all"], firsts["baseline"]["loo_all"]

@@ -8,9 +8,10 @@ solution has not seen, so a method cannot win by fitting noise. Without leave-on
 images decides (corner residuals whitened by the corner noise plus the robot's pose noise, see
 :func:`calibration.solvers.whitened_rms`).
 
-The images' detection and the leave-one-out folds run side by side on threads
-(:mod:`calibration.workers`), and each image's detection is remembered by its content
-(:mod:`calibration.detection_cache`); neither changes a result.
+The images' detection runs side by side on threads, and the leave-one-out folds in forked processes
+beside the solves (:mod:`calibration.workers`: the closed forms' folds from before the solves on all
+images, each refinement's folds after its solve); each image's detection is remembered by its content
+(:mod:`calibration.detection_cache`); none of it changes a result.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import datetime
 import logging
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 
@@ -59,7 +61,7 @@ from calibration.solvers import (
     uncertainty,
     whitened_rms_many,
 )
-from calibration.workers import blas_single_threaded, default_workers, map_ordered
+from calibration.workers import Forked, blas_single_threaded, default_workers, map_ordered
 from deftrack.core.errors import CalibrationError
 from deftrack.core.transforms import rotation_angle_deg, transform_error
 from deftrack.core.yamlio import read_yaml
@@ -103,8 +105,8 @@ class SolveOptions:
     robot_sigma_deg: float = 0.01
     leave_one_out: bool = True
     methods: tuple[str, ...] = ALL_METHODS
-    #: Threads for the images' detection and the leave-one-out folds (None: the CPUs this process may use;
-    #: the results do not depend on it).
+    #: Threads for the images' detection; more than one also runs the leave-one-out folds in forked processes
+    #: (None: the CPUs this process may use; the results do not depend on it).
     workers: int | None = None
     #: Remember each image's detection by its content (:mod:`calibration.detection_cache`).
     cache_detections: bool = True
@@ -336,21 +338,47 @@ def _evaluate(name: str, X: np.ndarray, Y: np.ndarray, obs: list[Observation], p
     return MethodResult(name, X, Y, rot, trans, constant_scatter_mm(X, obs), overall_rms_px(X, Y, obs, project))
 
 
-def _fold_rms_px(result: MethodResult, obs: list[Observation], i: int | None, ctx: _Context
-                 ) -> float | None | list[float | None]:
-    """The pixel RMS of image i's corners under ``result``'s method solved without image i (None when that
-    fold fails). A refinement's fold starts from the full solution (and its fitted noise). With ``i`` None
-    (a closed form of :mod:`calibration.closed_forms`, or a refinement), every fold's figure, all folds
-    in one pass."""
-    if i is None:
-        folds = (_refined_folds(result.name, ctx) if result.name in REFINEMENTS
-                 else solve_hand_eye_subsets(result.name, obs, leave_one_out_subsets(len(obs))))
-        return held_out_rms_px(folds, obs, ctx.project)
-    try:
-        X, Y = _solve_fold(result.name, obs, i)
-    except CalibrationError:
-        return None
-    return float(per_sample_rms_px(X, Y, [obs[i]], ctx.project)[0])
+def closed_form_held_out(obs: list[Observation], project: Projector, methods: Sequence[str]
+                         ) -> dict[str, list[float | None] | Exception]:
+    """Per closed form of ``methods`` (the refinements are skipped): per image i the pixel RMS of its corners
+    under the method solved without image i (None where that fold fails), or the exception its folds
+    raised. A method of :mod:`calibration.closed_forms` has all its folds solved in one pass."""
+    out: dict[str, list[float | None] | Exception] = {}
+    for name in methods:
+        if name in REFINEMENTS:
+            continue
+        try:
+            if name in SUBSET_METHODS:
+                out[name] = held_out_rms_px(solve_hand_eye_subsets(name, obs, leave_one_out_subsets(len(obs))),
+                                            obs, project)
+                continue
+            values: list[float | None] = []
+            for i in range(len(obs)):
+                try:
+                    X, Y = _solve_fold(name, obs, i)
+                except CalibrationError:
+                    values.append(None)
+                    continue
+                values.append(float(per_sample_rms_px(X, Y, [obs[i]], project)[0]))
+            out[name] = values
+        except Exception as exc:  # noqa: BLE001 - raised where the method is scored (add_leave_one_out)
+            out[name] = exc
+    return out
+
+
+def _refinement_held_out(r: MethodResult, obs: list[Observation], ctx: _Context) -> list[float | None]:
+    """Per image i the pixel RMS of its corners under refinement ``r`` solved without image i (None where
+    that fold fails), every fold started from the full solution (and its fitted noise)."""
+    if r.name == REFINED_PX and ctx.pixel_sigma_px is None:
+        pass  # (a pixel refinement that ran has fitted its corner noise)
+    else:
+        try:
+            ctx.fold_starts[r.name] = (held_out_start(obs, r.X, r.Y, ctx.project, ctx.noise, ctx.setup)
+                                       if r.name == REFINED
+                                       else pixels_start(obs, r.X, r.Y, ctx.project, ctx.pixel_sigma_px))
+        except np.linalg.LinAlgError:
+            pass  # its folds fail, as each fold's own whitening would
+    return held_out_rms_px(_refined_folds(r.name, ctx), obs, ctx.project)
 
 
 def held_out_rms_px(folds: list[tuple[np.ndarray, np.ndarray] | Exception], obs: list[Observation],
@@ -379,45 +407,63 @@ def _context(setup: str, obs: list[Observation], project: Projector, options: So
                     n_images=len(obs))
 
 
+def forking(options: SolveOptions) -> bool:
+    """Whether leave-one-out work runs in processes of its own (:class:`calibration.workers.Forked`): with more
+    than one worker, where the platform forks."""
+    workers = default_workers() if options.workers is None else options.workers
+    return workers > 1 and Forked.available()
+
+
+@dataclass
+class ClosedFormFolds:
+    """:func:`closed_form_held_out` of ``obs`` being computed in a process of its own, started before the
+    solves on all images (it needs none of them), so that it runs beside them."""
+
+    obs: list[Observation]
+    child: Forked
+
+    @classmethod
+    def start(cls, obs: list[Observation], project: Projector, options: SolveOptions) -> ClosedFormFolds | None:
+        if len(obs) <= MIN_SAMPLES or not forking(options):
+            return None
+        return cls(obs, Forked(lambda _: closed_form_held_out(obs, project, options.methods), None))
+
+
 def add_leave_one_out(setup: str, results: dict[str, MethodResult], obs: list[Observation], project: Projector,
-                      options: SolveOptions) -> None:
-    """Fill ``loo_rms_px`` of every successful method (needs more than the minimum sample count)."""
+                      options: SolveOptions, closed_forms: ClosedFormFolds | None = None) -> None:
+    """Fill ``loo_rms_px`` of every successful method (needs more than the minimum sample count).
+    ``closed_forms``: the closed forms' folds already started on ``obs`` (used only if ``obs`` is the same
+    list; else stopped)."""
+    if closed_forms is not None and closed_forms.obs is not obs:
+        closed_forms.child.cancel()  # started on images the outlier check has since changed
+        closed_forms = None
     if len(obs) <= MIN_SAMPLES:
         return
     ctx = _context(setup, obs, project, options, results)
-    for name in REFINEMENTS:
-        r = results.get(name)
-        if r is None or r.error or (name == REFINED_PX and ctx.pixel_sigma_px is None):
-            continue  # (a pixel refinement that ran has fitted its corner noise)
-        try:
-            ctx.fold_starts[name] = (held_out_start(obs, r.X, r.Y, project, ctx.noise, setup) if name == REFINED
-                                     else pixels_start(obs, r.X, r.Y, project, ctx.pixel_sigma_px))
-        except np.linalg.LinAlgError:
-            pass  # its folds fail, as each fold's own whitening would
     todo = [r for r in results.values() if not r.error]
-    n = len(obs)
-    # Every (method, fold) is independent; a closed form (but Tsai's) or a refinement is one job for all its
-    # folds (solved stacked). The refinements' numpy holds Python's lock for most of its time and OpenCV's Tsai
-    # releases it, so the refinements go one after another on one thread while Tsai's folds, then the other
-    # closed forms (numpy too, but short), share the others: two numpy jobs side by side only take turns at
-    # the lock.
-    refinement_jobs = [(r, None) for r in todo if r.name in REFINEMENTS]
-    opencv_jobs = [(r, i) for r in todo if r.name not in REFINEMENTS and r.name not in SUBSET_METHODS
-                   for i in range(n)]
-    closed_form_jobs = [(r, None) for r in todo if r.name in SUBSET_METHODS]
-    lanes = max(1, (default_workers() if options.workers is None else options.workers) - 1)
-    rest = opencv_jobs + closed_form_jobs
-    groups = [refinement_jobs] + [rest[k::lanes] for k in range(lanes)]
-
-    def run(group: list[tuple[MethodResult, int | None]]) -> list[float | None | list[float | None]]:
-        return [_fold_rms_px(r, obs, i, ctx) for r, i in group]
-
-    rms: dict[tuple[str, int], float | None] = {}
-    for group, values in zip(groups, map_ordered(run, groups, options.workers), strict=True):
-        for (r, i), value in zip(group, values, strict=True):
-            rms.update({(r.name, k): v for k, v in enumerate(value)} if i is None else {(r.name, i): value})
+    refinements = [r for r in todo if r.name in REFINEMENTS]
+    # Every (method, fold) is independent; a closed form (but Tsai's) or a refinement solves all its folds in
+    # one stacked pass. Their numpy holds Python's lock for most of its time, so two threads would only
+    # take turns at it: with more than one worker each refinement's folds run in a process of their own
+    # while this one does the closed forms (unless those run already, see ClosedFormFolds).
+    children = ([(r.name, Forked(lambda r: _refinement_held_out(r, obs, ctx), r)) for r in refinements]
+                if forking(options) else [])
+    held: dict[str, list[float | None] | Exception] = {}
+    try:
+        held.update(closed_forms.child.result() if closed_forms is not None else
+                    closed_form_held_out(obs, project, [r.name for r in todo]))
+        if not children:
+            held.update({r.name: _refinement_held_out(r, obs, ctx) for r in refinements})
+    finally:
+        for name, child in children:  # every child waited for, also when this one raised
+            try:
+                held[name] = child.result()
+            except Exception as exc:  # noqa: BLE001 - raised below as the in-process folds would raise it
+                held[name] = exc
     for r in todo:
-        per_fold = [rms[(r.name, i)] for i in range(n)]
+        per_fold = held[r.name]
+        if isinstance(per_fold, Exception):
+            raise per_fold
         r.loo_per_sample_px = None if any(v is None for v in per_fold) else np.array(per_fold)
         if r.loo_per_sample_px is not None:
             r.loo_rms_px = float(np.sqrt(np.mean(r.loo_per_sample_px ** 2)))
@@ -613,6 +659,18 @@ def _solve_dataset(dataset: Dataset, options: SolveOptions) -> SolveReport:
     detector = BoardDetector(dataset.board, dataset.intrinsics)
     names, obs, rejected = detect_samples(dataset, detector, options)
     project = detector.project
+    started: list[ClosedFormFolds] = []
+    try:
+        return _solve_samples(dataset, options, names, obs, rejected, project, started)
+    finally:
+        for closed_forms in started:  # (a no-op for one whose result was taken)
+            closed_forms.child.cancel()
+
+
+def _solve_samples(dataset: Dataset, options: SolveOptions, names: list[str], obs: list[Observation],
+                   rejected: list[tuple[str, str]], project: Projector, started: list[ClosedFormFolds]
+                   ) -> SolveReport:
+    """:func:`solve_dataset` from the detected samples; a leave-one-out started here is put in ``started``."""
     for _ in range(2):
         if len(obs) < MIN_SAMPLES:
             detail = "; ".join(f"{n}: {r}" for n, r in rejected[:5])
@@ -621,6 +679,9 @@ def _solve_dataset(dataset: Dataset, options: SolveOptions) -> SolveReport:
                 f"(need at least {MIN_SAMPLES})" + (f"; rejected {detail}" if detail else "")
             )
         geo, warns = geometry_warnings(obs, options)
+        if options.leave_one_out and not started:
+            # The closed forms' folds need none of the solves on all images: they run beside them.
+            started += [c for c in [ClosedFormFolds.start(obs, project, options)] if c is not None]
         results = solve_observations(dataset.setup, obs, project, options, leave_one_out=False)
         # Images that contradict the rest are found by plain pixels: they also inflate the fitted noise
         # model the score relies on, so the score is only trusted once they are gone.
@@ -638,7 +699,7 @@ def _solve_dataset(dataset: Dataset, options: SolveOptions) -> SolveReport:
         keep = [i for i in range(len(obs)) if i not in outliers]
         names, obs = [names[i] for i in keep], [obs[i] for i in keep]
     if options.leave_one_out:
-        add_leave_one_out(dataset.setup, results, obs, project, options)
+        add_leave_one_out(dataset.setup, results, obs, project, options, started[0] if started else None)
     method = pick_best(results)
     best = results[method]
     if best.reprojection_rms_px > options.max_rms_px:
