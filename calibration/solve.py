@@ -369,15 +369,13 @@ def closed_form_held_out(obs: list[Observation], project: Projector, methods: Se
 def _refinement_held_out(r: MethodResult, obs: list[Observation], ctx: _Context) -> list[float | None]:
     """Per image i the pixel RMS of its corners under refinement ``r`` solved without image i (None where
     that fold fails), every fold started from the full solution (and its fitted noise)."""
-    if r.name == REFINED_PX and ctx.pixel_sigma_px is None:
-        pass  # (a pixel refinement that ran has fitted its corner noise)
-    else:
-        try:
-            ctx.fold_starts[r.name] = (held_out_start(obs, r.X, r.Y, ctx.project, ctx.noise, ctx.setup)
-                                       if r.name == REFINED
-                                       else pixels_start(obs, r.X, r.Y, ctx.project, ctx.pixel_sigma_px))
-        except np.linalg.LinAlgError:
-            pass  # its folds fail, as each fold's own whitening would
+    try:  # (a pixel refinement that ran has fitted its corner noise: without it there is no start)
+        if r.name == REFINED:
+            ctx.fold_starts[r.name] = held_out_start(obs, r.X, r.Y, ctx.project, ctx.noise, ctx.setup)
+        elif ctx.pixel_sigma_px is not None:
+            ctx.fold_starts[r.name] = pixels_start(obs, r.X, r.Y, ctx.project, ctx.pixel_sigma_px)
+    except np.linalg.LinAlgError:
+        pass  # its folds fail, as each fold's own whitening would
     return held_out_rms_px(_refined_folds(r.name, ctx), obs, ctx.project)
 
 
