@@ -378,16 +378,16 @@ class CellCollision:
             return self._summary(best, 0)
         flange = (np.zeros((0, 4, 4)) if flange_poses is None
                   else np.ascontiguousarray(flange_poses, dtype=float).reshape(len(Q), 4, 4))
-        Q, F, Bt = ik_kernels.move_bounds(
+        # The move's joint path and its motion bounds, where to ask coal along it (conservative advancement
+        # on lower bounds), all in one compiled call; then coal at the records that can matter, nearest
+        # first: a record whose bound is above the clearance and above the least distance coal has found for
+        # its kind (the cell, the arm's own) cannot change the report.
+        Q, F, cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = ik_kernels.check_schedule(
             np.ascontiguousarray(Q), np.ascontiguousarray(F), flange, _PIECE_RAD, self._placements, self._g_joint,
-            self._g_centre, self._g_radius, self._g_mask, self._group_lever, self._flange_groups, self._flange_arms)
+            self._g_centre, self._g_radius, self._g_mask, self._group_lever, self._flange_groups, self._flange_arms,
+            self._p_joint, self._p_T, self._p_kind, self._p_axis, self._p_half, self._p_radius, self._p_h,
+            self._pair_a, self._pair_b, pair_on, self._own_i, self._g_ptr, self._g_pairs, c)
         N = len(Q)
-        # Where to ask coal (conservative advancement on lower bounds, compiled), then coal at the records
-        # that can matter, nearest first: a record whose bound is above the clearance and above the least
-        # distance coal has found for its kind (the cell, the arm's own) cannot change the report.
-        cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = ik_kernels.schedule_checks(
-            Q, Bt, self._placements, self._p_joint, self._p_T, self._p_kind, self._p_axis, self._p_half,
-            self._p_radius, self._p_h, self._pair_a, self._pair_b, pair_on, self._own_i, self._g_ptr, self._g_pairs, c)
         model, data, gm, gd = self.pin_model, self.pin_data, self.geom_model, self.geom_data
         placed = -1
         n_eval = 0

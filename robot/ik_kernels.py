@@ -133,6 +133,93 @@ def signature_codes(Q: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarr
 
 
 @numba.njit(cache=True, nogil=True)
+def _largest(v: np.ndarray) -> tuple[float, int]:
+    """(max, argmax) of ``v`` (6,) as numpy gives them: NaN and its first index where there is one, else the
+    largest and the first index holding it."""
+    best, at = v[0], 0
+    for j in range(1, v.shape[0]):
+        if best != best:
+            break
+        if v[j] != v[j] or v[j] > best:
+            best, at = v[j], j
+    return best, at
+
+
+@numba.njit(cache=True, nogil=True)
+def walk_steps(Q: np.ndarray, solved: np.ndarray, q_from: np.ndarray, step_rad: np.ndarray,
+               step_joint: np.ndarray) -> None:
+    """``step_rad`` (N,) := each solved sample's largest joint change (rad) from the joints of the last solved
+    sample before it (``q_from`` (6,) rad for the first), ``step_joint`` (N,) the joint (0-5) changing most
+    (the first of equals); 0 and 0 where not solved. ``Q`` (N, 6) rad."""
+    dq = np.empty(6)
+    last = -1
+    for i in range(Q.shape[0]):
+        if not solved[i]:
+            step_rad[i], step_joint[i] = 0.0, 0
+            continue
+        for j in range(6):
+            dq[j] = abs(Q[i, j] - (Q[last, j] if last >= 0 else q_from[j]))
+        step_rad[i], step_joint[i] = _largest(dq)
+        last = i
+
+
+@numba.njit(cache=True, nogil=True)
+def path_changes(Q: np.ndarray, solved: np.ndarray, line: np.ndarray, step: np.ndarray, q_current: np.ndarray,
+                 d: np.ndarray, a: np.ndarray, alpha: np.ndarray, step_limit_rad: float, before: np.ndarray,
+                 after: np.ndarray, flagged: np.ndarray, sig_last: np.ndarray) -> float:
+    """The configuration along the samples ``Q`` (N, 6) rad of a path (``solved`` (N,): those with joints;
+    ``line`` (N,): those on a linear move; ``step`` (N,) rad their joint steps) from ``q_current`` (6,):
+    ``before`` / ``after`` (N, 3) := for each solved sample the configuration (:func:`signature_codes`) of
+    the solved sample before it (of ``q_current`` for the first) and its own, 0 elsewhere; ``flagged`` (N,)
+    := not solved, or on a line with a configuration change or a step above ``step_limit_rad``;
+    ``sig_last`` (3,) := the last solved sample's configuration (``q_current``'s without one). Returns the
+    largest step of the solved samples on a line (numpy's max: NaN if one is NaN; 0 without any)."""
+    n = Q.shape[0]
+    m = 0
+    for k in range(n):
+        if solved[k]:
+            m += 1
+    Qs = np.empty((m + 1, 6))
+    for j in range(6):
+        Qs[0, j] = q_current[j]
+    r = 1
+    for k in range(n):
+        if solved[k]:
+            for j in range(6):
+                Qs[r, j] = Q[k, j]
+            r += 1
+    codes = np.empty((m + 1, 3), dtype=np.int64)
+    signature_codes(Qs, d, a, alpha, codes)
+    for j in range(3):
+        sig_last[j] = codes[m, j]
+    largest = 0.0
+    any_on_line = False
+    r = 1
+    for k in range(n):
+        for j in range(3):
+            before[k, j] = 0
+            after[k, j] = 0
+        if not solved[k]:
+            flagged[k] = True
+            continue
+        changed = False
+        for j in range(3):
+            before[k, j] = codes[r - 1, j]
+            after[k, j] = codes[r, j]
+            if codes[r, j] != codes[r - 1, j]:
+                changed = True
+        r += 1
+        flagged[k] = line[k] and (changed or step[k] > step_limit_rad)
+        if line[k]:
+            v = step[k]
+            if not any_on_line:
+                largest, any_on_line = v, True
+            elif largest == largest and (v != v or v > largest):
+                largest = v
+    return largest
+
+
+@numba.njit(cache=True, nogil=True)
 def nearest_turns(Q: np.ndarray, q_seed: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, out: np.ndarray,
                   ok: np.ndarray) -> None:
     """Each row of ``Q`` (M, 6) rad with every joint shifted by a whole number of turns to lie nearest
@@ -396,6 +483,27 @@ def path_bounds(Q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, p
                 after += D[k] * lever[g, k]
             out[r, g] = min(new, old)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def move_fractions(seg_len_m: np.ndarray, counts: np.ndarray, length_m: float, out: np.ndarray) -> None:
+    """``out`` (1 + sum(counts),) := how far along a move (0..1, by TCP distance) its start and each of its
+    samples are: the move is lines of ``seg_len_m`` (L,) m (``length_m`` their sum), ``counts`` (L,) samples
+    into each, sample k (1..n) of the n into a line k / n of the way along it, after the lines before it;
+    a move of no length: 0 then 1 for every sample."""
+    out[0] = 0.0
+    at = 1
+    if not length_m > 0:
+        for r in range(1, out.shape[0]):
+            out[r] = 1.0
+        return
+    done = 0.0
+    for i in range(counts.shape[0]):
+        c = counts[i]
+        for k in range(1, c + 1):
+            out[at] = (done + seg_len_m[i] * k / c) / length_m
+            at += 1
+        done += seg_len_m[i]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -809,6 +917,23 @@ def schedule_checks(Q: np.ndarray, Bt: np.ndarray, placements: np.ndarray, part_
     return cfg_t[:n_cfg].copy(), sorted_cfg, sorted_pair, sorted_lb, n_cell
 
 
+
+@numba.njit(cache=True, nogil=True)
+def check_schedule(Q_knots: np.ndarray, F_knots: np.ndarray, T_flange: np.ndarray, piece_rad: float,
+                   placements: np.ndarray, g_joint: np.ndarray, g_centre: np.ndarray, g_radius: np.ndarray,
+                   g_mask: np.ndarray, g_lever: np.ndarray, flange_groups: np.ndarray, flange_arms: np.ndarray,
+                   part_joint: np.ndarray, part_T: np.ndarray, kind: np.ndarray, axis: np.ndarray, half: np.ndarray,
+                   radius: np.ndarray, h: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray, pair_on: np.ndarray,
+                   pair_kind: np.ndarray, g_ptr: np.ndarray, g_pairs: np.ndarray, clearance_m: float):
+    """:func:`move_bounds` of one move, then :func:`schedule_checks` along its joint path, in one call (the
+    arguments are theirs). Returns (Q (M, 6) rad, F (M,), and schedule_checks's five results)."""
+    Q, F, Bt = move_bounds(Q_knots, F_knots, T_flange, piece_rad, placements, g_joint, g_centre, g_radius, g_mask,
+                           g_lever, flange_groups, flange_arms)
+    cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = schedule_checks(
+        Q, Bt, placements, part_joint, part_T, kind, axis, half, radius, h, pair_a, pair_b, pair_on, pair_kind,
+        g_ptr, g_pairs, clearance_m)
+    return Q, F, cfg_t, rec_cfg, rec_pair, rec_lb, n_cell
+
 _warm = False
 
 
@@ -831,6 +956,10 @@ def warm_up() -> None:
     signature_codes(q[None, :], d, a, alpha, np.zeros((1, 3), dtype=np.int64))
     nearest_turns(q[None, :], q, np.full(6, -2 * _TWO_PI), np.full(6, 2 * _TWO_PI), np.zeros((1, 6)),
                   np.zeros(1, dtype=np.bool_))
+    one = np.ones(1, dtype=np.bool_)
+    walk_steps(q[None, :], one, q, np.zeros(1), np.zeros(1, dtype=np.int64))
+    path_changes(q[None, :], one, one, np.zeros(1), q, d, a, alpha, 0.1, np.zeros((1, 3), dtype=np.int64),
+                 np.zeros((1, 3), dtype=np.int64), np.zeros(1, dtype=np.bool_), np.zeros(3, dtype=np.int64))
     path_bounds(np.vstack((q, q)), np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)),
                 np.zeros(1), np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)))
     # Three parts on joint 6 (a segment, a box, a half-space) and their three pairs, in one group.
@@ -839,7 +968,15 @@ def warm_up() -> None:
                     np.array([6, 0, 0]), np.ascontiguousarray(np.tile(eye, (3, 1, 1))), kind, np.array([2, 0, 2]),
                     np.full(3, 0.1), np.full(3, 0.01), np.full((3, 3), 0.1), np.array([0, 0, 1]), np.array([1, 2, 2]),
                     np.ones(3, dtype=np.bool_), np.array([0, 1, 1]), np.array([0, 3]), np.array([0, 1, 2]), 0.01)
+    move_fractions(np.ones(2), np.array([1, 2]), 2.0, np.zeros(4))
     for T_flange in (np.zeros((0, 4, 4)), np.ascontiguousarray(np.tile(eye, (2, 1, 1)))):
+        check_schedule(np.vstack((q, q + 0.1)), np.array([0.0, 1.0]), T_flange, 0.05,
+                       np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)), np.zeros(1),
+                       np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)), np.array([0]), np.ones(1),
+                       np.array([6, 0, 0]), np.ascontiguousarray(np.tile(eye, (3, 1, 1))), kind, np.array([2, 0, 2]),
+                       np.full(3, 0.1), np.full(3, 0.01), np.full((3, 3), 0.1), np.array([0, 0, 1]),
+                       np.array([1, 2, 2]), np.ones(3, dtype=np.bool_), np.array([0, 1, 1]), np.array([0, 3]),
+                       np.array([0, 1, 2]), 0.01)
         move_bounds(np.vstack((q, q + 0.1)), np.array([0.0, 1.0]), T_flange, 0.05,
                     np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)), np.zeros(1),
                     np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)), np.array([0]), np.ones(1))

@@ -135,6 +135,21 @@ class URKinematics:
         ik_kernels.signature_codes(Q, self._d, self._a, self._alpha, out)
         return out
 
+    def path_changes(self, Q: np.ndarray, solved: np.ndarray, line: np.ndarray, step_rad: np.ndarray,
+                     q_current: np.ndarray, step_limit_rad: float
+                     ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The configuration along a path's samples ``Q`` (N, 6) rad from ``q_current`` (6,)
+        (:func:`robot.ik_kernels.path_changes`): (the largest step (rad) of the solved samples on a line,
+        (N, 3) the configuration before each solved sample and (N, 3) its own (0 elsewhere), (N,) the samples
+        to report (not solved, or on a line with a configuration change or a step above
+        ``step_limit_rad``), (3,) the last solved sample's configuration)."""
+        n = len(Q)
+        before, after = np.empty((n, 3), dtype=np.int64), np.empty((n, 3), dtype=np.int64)
+        flagged, sig_last = np.empty(n, dtype=bool), np.empty(3, dtype=np.int64)
+        largest = ik_kernels.path_changes(Q, solved, line, step_rad, q_current, self._d, self._a, self._alpha,
+                                          float(step_limit_rad), before, after, flagged, sig_last)
+        return float(largest), before, after, flagged, sig_last
+
     # ----------------------------------------------------------------------------------- inverse
     def refine(self, T_base_tcp: np.ndarray, q: np.ndarray, iterations: int = 10,
                damping: float = 1e-6) -> np.ndarray:

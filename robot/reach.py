@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot import ik_kernels
 from robot.kinematics import URKinematics
 from robot.motion import sample_lines
 
@@ -62,12 +63,10 @@ def walk_path_arrays(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, 
     counts, dists, poses = sample_lines(T_from, targets, step_m, step_rad)
     q_from = np.asarray(q_from, dtype=float).reshape(6)
     Q, solved = kin.ik_path_arrays(poses, q_from)
-    # The joints before each sample: those of the last solved sample before it, else the move's start.
-    n = len(Q)
-    last = np.maximum.accumulate(np.where(solved, np.arange(n), -1))
-    before = np.concatenate([[-1], last[:-1]])
-    dq = np.where(solved[:, None], np.abs(Q - np.vstack([Q, q_from[None, :]])[before]), 0.0)
-    return WalkedPath(counts, dists, poses, Q, solved, dq.max(axis=1), dq.argmax(axis=1))
+    # Each step from the joints of the last solved sample before it, else the move's start (compiled).
+    step_rad, step_joint = np.empty(len(Q)), np.empty(len(Q), dtype=np.int64)
+    ik_kernels.walk_steps(Q, solved, q_from, step_rad, step_joint)
+    return WalkedPath(counts, dists, poses, Q, solved, step_rad, step_joint)
 
 
 def walk_path(kin: URKinematics, q_from: np.ndarray, T_from: np.ndarray, targets: list[np.ndarray], step_m: float,

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot import ik_kernels
 from robot.cell_geometry import cell_parts
 from robot.collision import CellCollision, Clearance, check_moves
 from robot.config import SafetyConfig, TrajectoryConfig
@@ -280,16 +281,10 @@ def _joint_space_checks(mats: np.ndarray, names: list[str], kin: URKinematics, s
     else:
         wp, line, solved = np.concatenate(wp_l), np.concatenate(line_l), np.concatenate(ok_l)
         Q, step = np.vstack(Q_l), np.concatenate(step_l)
-        # Each solved sample's configuration against the one before it (the current joints' for the first).
-        idx = np.flatnonzero(solved)
-        codes = kin.signature_codes(np.vstack([q_current[None, :], Q[idx]]))
-        sig_last = codes[-1]
-        changed = np.zeros(len(wp), dtype=bool)
-        changed[idx] = (codes[1:] != codes[:-1]).any(axis=1)
-        on_line = solved & line
-        if on_line.any():
-            max_step = float(step[on_line].max())
+        # Each solved sample's configuration against the one before it (the current joints' for the first),
+        # the largest step on the lines and the samples with something to report, in one compiled pass.
         limit = safety.max_joint_step_rad
+        max_step, before, after, flagged_mask, sig_last = kin.path_changes(Q, solved, line, step, q_current, limit)
 
         def where(k: int) -> str:
             i = int(wp[k])
@@ -298,13 +293,9 @@ def _joint_space_checks(mats: np.ndarray, names: list[str], kin: URKinematics, s
             seg_len_m = float(np.linalg.norm(mats[i][:3, 3] - line_from[i][:3, 3]))
             return _where(i - 1, i, float(d_m[k]), seg_len_m, names)
 
-        flagged = np.flatnonzero(~solved | (on_line & (changed | (step > limit)))).tolist()
+        flagged = np.flatnonzero(flagged_mask).tolist()
         if flagged:  # the figures only a failure's words need
             step_joint, d_m, poses = np.concatenate(joint_l), np.concatenate(d_l), np.concatenate(T_l)
-            before = np.zeros((len(wp), 3), dtype=int)
-            before[idx] = codes[:-1]
-            after = np.zeros((len(wp), 3), dtype=int)
-            after[idx] = codes[1:]
         for k in flagged:
             if not solved[k]:
                 if kin.ik_all(poses[k]):
@@ -315,7 +306,7 @@ def _joint_space_checks(mats: np.ndarray, names: list[str], kin: URKinematics, s
             if step[k] > limit:
                 steps.append(f"{where(k)}: joint {int(step_joint[k]) + 1} steps {float(step[k]):.3f} rad > "
                              f"max_joint_step_rad {limit:.3f} rad")
-            if changed[k]:
+            if (before[k] != after[k]).any():
                 flips.append(f"{where(k)}: configuration changes from ({ConfigSignature(*before[k].tolist())}) to "
                              f"({ConfigSignature(*after[k].tolist())})")
         bounds = np.flatnonzero(np.concatenate([wp[1:] != wp[:-1], [True]]))
@@ -402,17 +393,9 @@ def _check_cell_moves(cc: CellCollision, traj: Trajectory, kin: URKinematics, q_
             continue
         # How far along the move by TCP distance, as a person reads "62% along": sample k (1..n) of the n
         # into a waypoint is k / n of the way along the line into it, after the lines before it.
-        if length > 0 and lo == hi:
-            n = len(K) - 1
-            fracs = np.concatenate([[0.0], seg_len[0] * np.arange(1, n + 1) / n / length])
-        elif length > 0:
-            counts = np.array([len(x) for x in per_wp[lo:hi + 1]])
-            line = np.repeat(np.arange(len(counts)), counts)
-            k = np.arange(len(line)) - np.repeat(np.cumsum(counts) - counts, counts) + 1
-            done = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
-            fracs = np.concatenate([[0.0], (done[line] + seg_len[line] * k / counts[line]) / length])
-        else:
-            fracs = np.concatenate([[0.0], np.ones(len(K) - 1)])
+        fracs = np.empty(len(K))
+        ik_kernels.move_fractions(seg_len, np.array([len(x) for x in per_wp[lo:hi + 1]], dtype=np.int64), length,
+                                  fracs)
         # From the plunge on, the tool tip is meant to be in the object. The linear moves carry their flange
         # poses: the parts on the last link are bounded by the flange's straight travel.
         if not (lo == hi and lo in joint_into):

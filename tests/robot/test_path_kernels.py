@@ -1,0 +1,127 @@
+"""The compiled glue of the checks gives exactly what its numpy formulas give: the walk's joint steps, the
+configuration changes along a path, a move's fractions along its length, and the collision schedule of a
+move in one call against its two kernels called one after the other."""
+
+import numpy as np
+import pytest
+
+from robot import ik_kernels
+from robot.collision import _PIECE_RAD
+from robot.config import RobotConfig, SafetyConfig
+from robot.kinematics import URKinematics
+from robot.moves import linear_move_knots
+from robot.safety import cell_collision
+
+Q_START = np.array(RobotConfig().sim_start_joints)
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return URKinematics("ur5e", RobotConfig().T_flange_tcp)
+
+
+def _random_path(rng, n):
+    Q = Q_START + rng.uniform(-3.5, 3.5, (n, 6))
+    solved = rng.random(n) < 0.8
+    Q[~solved] = np.nan
+    return Q, solved
+
+
+def test_walk_steps_are_numpys_steps():
+    """Step and stepping joint from the last solved sample before (the start for the first), 0 where not
+    solved: identical to the numpy formula on 300 random paths, with ties and a start holding NaN."""
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for trial in range(300):
+        n = int(rng.integers(1, 40))
+        Q, solved = _random_path(rng, n)
+        if trial % 7 == 0:
+            Q[solved] = np.round(Q[solved], 1)  # equal joint steps: the first of equals
+        q_from = Q_START + rng.uniform(-1, 1, 6)
+        if trial % 11 == 0:
+            q_from[int(rng.integers(6))] = np.nan
+        last = np.maximum.accumulate(np.where(solved, np.arange(n), -1))
+        before = np.concatenate([[-1], last[:-1]])
+        dq = np.where(solved[:, None], np.abs(Q - np.vstack([Q, q_from[None, :]])[before]), 0.0)
+        step, joint = np.empty(n), np.empty(n, dtype=np.int64)
+        ik_kernels.walk_steps(Q, solved, q_from, step, joint)
+        assert np.array_equal(step, dq.max(axis=1), equal_nan=True)
+        assert np.array_equal(joint, dq.argmax(axis=1))
+        ok = np.isfinite(step)
+        worst = max(worst, float(np.abs(step[ok] - dq.max(axis=1)[ok]).max(initial=0.0)))
+    assert worst == 0.0
+
+
+def test_path_changes_are_numpys_changes(kin):
+    """The configuration before and at each solved sample, the samples to report, the largest step on the
+    lines and the last configuration: identical to the numpy formula on 300 random paths."""
+    rng = np.random.default_rng(6)
+    limit = 0.3
+    for _ in range(300):
+        n = int(rng.integers(0, 30))
+        Q, solved = _random_path(rng, n)
+        line = rng.random(n) < 0.7
+        step = np.where(solved, rng.uniform(0, 0.6, n), 0.0)
+        q_now = Q_START + rng.uniform(-2, 2, 6)
+        idx = np.flatnonzero(solved)
+        codes = kin.signature_codes(np.vstack([q_now[None, :], Q[idx]]))
+        changed = np.zeros(n, dtype=bool)
+        changed[idx] = (codes[1:] != codes[:-1]).any(axis=1)
+        on_line = solved & line
+        before, after = np.zeros((n, 3), dtype=int), np.zeros((n, 3), dtype=int)
+        before[idx], after[idx] = codes[:-1], codes[1:]
+        largest, b, a, flagged, sig_last = kin.path_changes(Q, solved, line, step, q_now, limit)
+        assert largest == (float(step[on_line].max()) if on_line.any() else 0.0)
+        assert np.array_equal(b, before) and np.array_equal(a, after)
+        assert np.array_equal(flagged, ~solved | (on_line & (changed | (step > limit))))
+        assert np.array_equal(sig_last, codes[-1])
+
+
+def test_move_fractions_are_numpys_fractions():
+    """Each sample's fraction of the move by TCP distance: bit-identical to the numpy formula (one line; several
+    lines; a move of no length) on 300 random moves."""
+    rng = np.random.default_rng(8)
+    for trial in range(300):
+        n_lines = 1 if trial % 3 == 0 else int(rng.integers(1, 60))
+        counts = rng.integers(1, 9, n_lines)
+        seg_len = rng.uniform(0, 0.02, n_lines) * (trial % 10 != 0)
+        length = float(seg_len.sum())
+        if length > 0 and n_lines == 1:
+            n = int(counts[0])
+            expected = np.concatenate([[0.0], seg_len[0] * np.arange(1, n + 1) / n / length])
+        elif length > 0:
+            line = np.repeat(np.arange(len(counts)), counts)
+            k = np.arange(len(line)) - np.repeat(np.cumsum(counts) - counts, counts) + 1
+            done = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
+            expected = np.concatenate([[0.0], (done[line] + seg_len[line] * k / counts[line]) / length])
+        else:
+            expected = np.concatenate([[0.0], np.ones(int(counts.sum()))])
+        out = np.empty(1 + int(counts.sum()))
+        ik_kernels.move_fractions(seg_len, counts.astype(np.int64), length, out)
+        assert np.array_equal(out, expected)
+
+
+def test_check_schedule_is_move_bounds_then_schedule_checks(kin):
+    """One call for a move's bounds and its schedule gives exactly what the two kernels give one after the
+    other, for a joint move and a linear one, with and without the tool tip's pairs."""
+    safety = SafetyConfig()
+    placeholder = (np.array([0.40, -0.05, 0.0]), np.array([0.50, 0.05, 0.04]))
+    cc = cell_collision(kin, safety, object_box_m=placeholder)
+    T1 = kin.fk_tcp(Q_START)
+    T1[:3, 3] += [0.04, -0.03, -0.08]
+    knots, fracs = linear_move_knots(kin, Q_START, T1, 0.004)
+    flange = np.ascontiguousarray(kin.fk_batch(knots) @ kin.T_tcp_flange)
+    moves = [(np.array([Q_START, Q_START + [0.9, -0.3, 0.4, 0.2, -0.5, 1.1]]), np.array([0.0, 1.0]),
+              np.zeros((0, 4, 4))), (knots, fracs, flange)]
+    bounds = (cc._placements, cc._g_joint, cc._g_centre, cc._g_radius, cc._g_mask, cc._group_lever,
+              cc._flange_groups, cc._flange_arms)
+    for Qk, Fk, Tf in moves:
+        for cutting in (False, True):
+            shapes = (cc._p_joint, cc._p_T, cc._p_kind, cc._p_axis, cc._p_half, cc._p_radius, cc._p_h, cc._pair_a,
+                      cc._pair_b, cc._pair_on[cutting], cc._own_i, cc._g_ptr, cc._g_pairs, safety.min_clearance_m)
+            Q, F, Bt = ik_kernels.move_bounds(Qk, Fk, Tf, _PIECE_RAD, *bounds)
+            expected = (Q, F, *ik_kernels.schedule_checks(Q, Bt, cc._placements, *shapes))
+            got = ik_kernels.check_schedule(Qk, Fk, Tf, _PIECE_RAD, *bounds, *shapes)
+            assert len(got) == len(expected) == 7
+            for x, y in zip(got, expected, strict=True):
+                assert np.array_equal(x, y)
