@@ -382,32 +382,27 @@ class CellCollision:
         # on lower bounds), all in one compiled call; then coal at the records that can matter, nearest
         # first: a record whose bound is above the clearance and above the least distance coal has found for
         # its kind (the cell, the arm's own) cannot change the report.
-        Q, F, cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = ik_kernels.check_schedule(
+        Qc, Fc, cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = ik_kernels.check_schedule(
             np.ascontiguousarray(Q), np.ascontiguousarray(F), flange, _PIECE_RAD, self._placements, self._g_joint,
             self._g_centre, self._g_radius, self._g_mask, self._group_lever, self._flange_groups, self._flange_arms,
             self._p_joint, self._p_T, self._p_kind, self._p_axis, self._p_half, self._p_radius, self._p_h,
             self._pair_a, self._pair_b, pair_on, self._own_i, self._g_ptr, self._g_pairs, c)
-        N = len(Q)
         model, data, gm, gd = self.pin_model, self.pin_data, self.geom_model, self.geom_data
         placed = -1
         n_eval = 0
-        lbs, cfgs, prs, ts = rec_lb.tolist(), rec_cfg.tolist(), rec_pair.tolist(), cfg_t.tolist()
+        lbs, cfgs, prs = rec_lb.tolist(), rec_cfg.tolist(), rec_pair.tolist()
         for kind, (lo, hi) in enumerate(((0, n_cell), (n_cell, len(lbs)))):
             for r in range(lo, hi):
                 lb, ci, p = lbs[r], cfgs[r], prs[r]
                 if lb > c and lb > best[kind].distance_m:
                     break
-                t = ts[ci]
-                k = min(int(t), N - 2) if N > 1 else 0
-                u = t - k
                 if ci != placed:
-                    pin.updateGeometryPlacements(model, data, gm, gd, Q[k] + u * (Q[k + 1] - Q[k]) if N > 1 else Q[0])
+                    pin.updateGeometryPlacements(model, data, gm, gd, Qc[ci])
                     placed = ci
                 n_eval += 1
                 d = pin.computeDistance(gm, gd, p).min_distance
                 if d < best[kind].distance_m:
-                    frac = F[k] + u * (F[k + 1] - F[k]) if N > 1 else F[0]
-                    best[kind] = self._clearance(move, d, frac, p)
+                    best[kind] = self._clearance(move, d, float(Fc[ci]), p)
         self.n_evaluations += n_eval
         return self._summary(best, len(cfg_t))
 

@@ -620,31 +620,40 @@ def _seg_seg(S: np.ndarray) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _local_gap(h: np.ndarray, p: int, k: int, half: float, radius: float, cylinder: bool, S: np.ndarray) -> None:
-    """``S[5]`` (3,) := the vector from the nearest point of a shape centred at its frame's origin to the
-    point ``S[5]`` (its frame): a box of half extents ``h[p]`` (3,), or (``cylinder``) a cylinder of
-    ``radius`` and half-length ``half`` along axis ``k``."""
+def _local_gap(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, s: float, h0: float, h1: float,
+               h2: float, k: int, half: float, radius: float, cylinder: bool) -> tuple[float, float, float]:
+    """The vector (3 floats, the shape's frame) from the nearest point of a shape centred at its frame's origin
+    to the point ``a + s (b - a)`` of the segment a-b (the shape's frame): a box of half extents h, or
+    (``cylinder``) a cylinder of ``radius`` and half-length ``half`` along axis ``k``. On scalars (an array
+    for the point cost more than the arithmetic)."""
+    x0, x1, x2 = a0 + s * (b0 - a0), a1 + s * (b1 - a1), a2 + s * (b2 - a2)
     if not cylinder:
-        for i in range(3):
-            S[5, i] = S[5, i] - min(h[p, i], max(-h[p, i], S[5, i]))
-        return
-    i, j = (k + 1) % 3, (k + 2) % 3
-    S[5, k] = S[5, k] - min(half, max(-half, S[5, k]))
-    rho = math.sqrt(S[5, i] * S[5, i] + S[5, j] * S[5, j])
+        return x0 - min(h0, max(-h0, x0)), x1 - min(h1, max(-h1, x1)), x2 - min(h2, max(-h2, x2))
+    # Along the axis (c) and the two axes after it in turn (u, v): the cylinder as if its axis were z.
+    if k == 0:
+        c, u, v = x0, x1, x2
+    elif k == 1:
+        c, u, v = x1, x2, x0
+    else:
+        c, u, v = x2, x0, x1
+    c = c - min(half, max(-half, c))
+    rho = math.sqrt(u * u + v * v)
     scale = max(0.0, rho - radius) / rho if rho > 0.0 else 0.0
-    S[5, i] *= scale
-    S[5, j] *= scale
+    u *= scale
+    v *= scale
+    if k == 0:
+        return c, u, v
+    if k == 1:
+        return v, c, u
+    return u, v, c
 
 
 @numba.njit(cache=True, nogil=True)
-def _gap2_at(h: np.ndarray, p: int, k: int, half: float, radius: float, cylinder: bool, s: float,
-             S: np.ndarray) -> float:
-    """Squared distance from the point ``S[6] + s (S[7] - S[6])`` (the shape's frame) to the shape of
-    :func:`_local_gap`; the vector to it left in ``S[5]``."""
-    for i in range(3):
-        S[5, i] = S[6, i] + s * (S[7, i] - S[6, i])
-    _local_gap(h, p, k, half, radius, cylinder, S)
-    return S[5, 0] * S[5, 0] + S[5, 1] * S[5, 1] + S[5, 2] * S[5, 2]
+def _gap2_at(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, s: float, h0: float, h1: float,
+             h2: float, k: int, half: float, radius: float, cylinder: bool) -> float:
+    """Squared length of :func:`_local_gap` (the same arguments)."""
+    g0, g1, g2 = _local_gap(a0, a1, a2, b0, b1, b2, s, h0, h1, h2, k, half, radius, cylinder)
+    return g0 * g0 + g1 * g1 + g2 * g2
 
 
 @numba.njit(cache=True, nogil=True)
@@ -654,35 +663,39 @@ def _seg_shape_direction(W: np.ndarray, p: int, h: np.ndarray, k: int, half: flo
     half extents ``h[p]``) at the pose ``W[p]`` (4, 4) to the segment ``S[0]``-``S[1]`` (base frame), through
     the segment's point nearest the shape (a golden-section search on the squared distance, convex along the
     segment, and its two ends); False where that point is in the shape (no direction separates them)."""
-    for i in range(3):
-        S[6, i] = (W[p, 0, i] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, i] * (S[0, 1] - W[p, 1, 3])
-                   + W[p, 2, i] * (S[0, 2] - W[p, 2, 3]))
-        S[7, i] = (W[p, 0, i] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, i] * (S[1, 1] - W[p, 1, 3])
-                   + W[p, 2, i] * (S[1, 2] - W[p, 2, 3]))
+    # The segment's ends in the shape's frame.
+    a0 = W[p, 0, 0] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, 0] * (S[0, 1] - W[p, 1, 3]) + W[p, 2, 0] * (S[0, 2] - W[p, 2, 3])
+    a1 = W[p, 0, 1] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, 1] * (S[0, 1] - W[p, 1, 3]) + W[p, 2, 1] * (S[0, 2] - W[p, 2, 3])
+    a2 = W[p, 0, 2] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, 2] * (S[0, 1] - W[p, 1, 3]) + W[p, 2, 2] * (S[0, 2] - W[p, 2, 3])
+    b0 = W[p, 0, 0] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, 0] * (S[1, 1] - W[p, 1, 3]) + W[p, 2, 0] * (S[1, 2] - W[p, 2, 3])
+    b1 = W[p, 0, 1] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, 1] * (S[1, 1] - W[p, 1, 3]) + W[p, 2, 1] * (S[1, 2] - W[p, 2, 3])
+    b2 = W[p, 0, 2] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, 2] * (S[1, 1] - W[p, 1, 3]) + W[p, 2, 2] * (S[1, 2] - W[p, 2, 3])
+    h0, h1, h2 = h[p, 0], h[p, 1], h[p, 2]
     inv_phi = 0.6180339887498949
     lo, hi = 0.0, 1.0
     x1, x2 = hi - inv_phi, inv_phi
-    f1, f2 = _gap2_at(h, p, k, half, radius, cylinder, x1, S), _gap2_at(h, p, k, half, radius, cylinder, x2, S)
+    f1 = _gap2_at(a0, a1, a2, b0, b1, b2, x1, h0, h1, h2, k, half, radius, cylinder)
+    f2 = _gap2_at(a0, a1, a2, b0, b1, b2, x2, h0, h1, h2, k, half, radius, cylinder)
     for _ in range(_GOLDEN_STEPS):
         if f1 <= f2:
             hi, x2, f2 = x2, x1, f1
             x1 = hi - inv_phi * (hi - lo)
-            f1 = _gap2_at(h, p, k, half, radius, cylinder, x1, S)
+            f1 = _gap2_at(a0, a1, a2, b0, b1, b2, x1, h0, h1, h2, k, half, radius, cylinder)
         else:
             lo, x1, f1 = x1, x2, f2
             x2 = lo + inv_phi * (hi - lo)
-            f2 = _gap2_at(h, p, k, half, radius, cylinder, x2, S)
+            f2 = _gap2_at(a0, a1, a2, b0, b1, b2, x2, h0, h1, h2, k, half, radius, cylinder)
     s, best = (x1, f1) if f1 <= f2 else (x2, f2)
     for s_end in (0.0, 1.0):
-        g = _gap2_at(h, p, k, half, radius, cylinder, s_end, S)
+        g = _gap2_at(a0, a1, a2, b0, b1, b2, s_end, h0, h1, h2, k, half, radius, cylinder)
         if g < best:
             s, best = s_end, g
     if best < 1e-24:
         return False
-    _gap2_at(h, p, k, half, radius, cylinder, s, S)
+    g0, g1, g2 = _local_gap(a0, a1, a2, b0, b1, b2, s, h0, h1, h2, k, half, radius, cylinder)
     norm = math.sqrt(best)
     for j in range(3):
-        S[4, j] = (W[p, j, 0] * S[5, 0] + W[p, j, 1] * S[5, 1] + W[p, j, 2] * S[5, 2]) / norm
+        S[4, j] = (W[p, j, 0] * g0 + W[p, j, 1] * g1 + W[p, j, 2] * g2) / norm
     return True
 
 
@@ -926,13 +939,27 @@ def check_schedule(Q_knots: np.ndarray, F_knots: np.ndarray, T_flange: np.ndarra
                    radius: np.ndarray, h: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray, pair_on: np.ndarray,
                    pair_kind: np.ndarray, g_ptr: np.ndarray, g_pairs: np.ndarray, clearance_m: float):
     """:func:`move_bounds` of one move, then :func:`schedule_checks` along its joint path, in one call (the
-    arguments are theirs). Returns (Q (M, 6) rad, F (M,), and schedule_checks's five results)."""
+    arguments are theirs). Returns (the joints (C, 6) rad and the fractions of the move (C,) at the
+    configurations schedule_checks picked, then its results: their knot-index parameters (C,), and per
+    record its configuration, its pair and its lower bound, and the number of the cell's records)."""
     Q, F, Bt = move_bounds(Q_knots, F_knots, T_flange, piece_rad, placements, g_joint, g_centre, g_radius, g_mask,
                            g_lever, flange_groups, flange_arms)
     cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = schedule_checks(
         Q, Bt, placements, part_joint, part_T, kind, axis, half, radius, h, pair_a, pair_b, pair_on, pair_kind,
         g_ptr, g_pairs, clearance_m)
-    return Q, F, cfg_t, rec_cfg, rec_pair, rec_lb, n_cell
+    # Each configuration's joints and fraction, as schedule_checks interpolates them between the knots.
+    N = Q.shape[0]
+    C = cfg_t.shape[0]
+    Qc = np.empty((C, 6))
+    Fc = np.empty(C)
+    for c in range(C):
+        t = cfg_t[c]
+        k = min(int(t), N - 2) if N > 1 else 0
+        u = t - k
+        for j in range(6):
+            Qc[c, j] = Q[k, j] + u * (Q[k + 1, j] - Q[k, j]) if N > 1 else Q[0, j]
+        Fc[c] = F[k] + u * (F[k + 1] - F[k]) if N > 1 else F[0]
+    return Qc, Fc, cfg_t, rec_cfg, rec_pair, rec_lb, n_cell
 
 _warm = False
 

@@ -103,7 +103,8 @@ def test_move_fractions_are_numpys_fractions():
 
 def test_check_schedule_is_move_bounds_then_schedule_checks(kin):
     """One call for a move's bounds and its schedule gives exactly what the two kernels give one after the
-    other, for a joint move and a linear one, with and without the tool tip's pairs."""
+    other (and the configurations' joints and fractions exactly as numpy interpolates them), for a joint
+    move and a linear one, with and without the tool tip's pairs."""
     safety = SafetyConfig()
     placeholder = (np.array([0.40, -0.05, 0.0]), np.array([0.50, 0.05, 0.04]))
     cc = cell_collision(kin, safety, object_box_m=placeholder)
@@ -120,8 +121,16 @@ def test_check_schedule_is_move_bounds_then_schedule_checks(kin):
             shapes = (cc._p_joint, cc._p_T, cc._p_kind, cc._p_axis, cc._p_half, cc._p_radius, cc._p_h, cc._pair_a,
                       cc._pair_b, cc._pair_on[cutting], cc._own_i, cc._g_ptr, cc._g_pairs, safety.min_clearance_m)
             Q, F, Bt = ik_kernels.move_bounds(Qk, Fk, Tf, _PIECE_RAD, *bounds)
-            expected = (Q, F, *ik_kernels.schedule_checks(Q, Bt, cc._placements, *shapes))
+            schedule = ik_kernels.schedule_checks(Q, Bt, cc._placements, *shapes)
+            # Each configuration's joints and fraction as numpy interpolates them between the knots.
+            Qc, Fc = [], []
+            for t in schedule[0].tolist():
+                k = min(int(t), len(Q) - 2)
+                u = t - k
+                Qc.append(Q[k] + u * (Q[k + 1] - Q[k]))
+                Fc.append(F[k] + u * (F[k + 1] - F[k]))
+            expected = (np.array(Qc), np.array(Fc), *schedule)
             got = ik_kernels.check_schedule(Qk, Fk, Tf, _PIECE_RAD, *bounds, *shapes)
-            assert len(got) == len(expected) == 7
+            assert len(got) == len(expected) == 7 and len(got[0]) > 2
             for x, y in zip(got, expected, strict=True):
                 assert np.array_equal(x, y)
