@@ -116,6 +116,28 @@ def _fk_rows(Q: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, sa: np
 
 
 @numba.njit(cache=True, nogil=True)
+def joint_line_tcp_step(q0: np.ndarray, dq: np.ndarray, u: np.ndarray, d: np.ndarray, a: np.ndarray,
+                        alpha: np.ndarray, T_flange_tcp: np.ndarray) -> float:
+    """The largest distance (m) between the TCPs (FK as :func:`fk_batch`) of consecutive samples
+    ``q0 + u[i] dq`` ((6,) rad each, ``u`` (n,)) of a straight joint path; numpy's max of the norms (NaN
+    if one is NaN)."""
+    n = u.shape[0]
+    Q = np.empty((n, 6))
+    for i in range(n):
+        for j in range(6):
+            Q[i, j] = q0[j] + u[i] * dq[j]
+    F = np.zeros((n, 4, 4))
+    _fk_rows(Q, d, a, np.cos(alpha), np.sin(alpha), T_flange_tcp, F)
+    worst = 0.0
+    for i in range(n - 1):
+        dx, dy, dz = F[i + 1, 0, 3] - F[i, 0, 3], F[i + 1, 1, 3] - F[i, 1, 3], F[i + 1, 2, 3] - F[i, 2, 3]
+        v = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if i == 0 or (worst == worst and (v != v or v > worst)):
+            worst = v
+    return worst
+
+
+@numba.njit(cache=True, nogil=True)
 def signature_codes(Q: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, out: np.ndarray) -> None:
     """``out`` (M, 3) int64 := the configuration of each row of ``Q`` (M, 6) rad, each +1 or -1: the shoulder
     (the sign of q1 - atan2 of the wrist centre - pi / 2, taken into (-pi, pi]), the elbow (sign of
@@ -983,6 +1005,7 @@ def warm_up() -> None:
     signature_codes(q[None, :], d, a, alpha, np.zeros((1, 3), dtype=np.int64))
     nearest_turns(q[None, :], q, np.full(6, -2 * _TWO_PI), np.full(6, 2 * _TWO_PI), np.zeros((1, 6)),
                   np.zeros(1, dtype=np.bool_))
+    joint_line_tcp_step(q, q, np.linspace(0.0, 1.0, 3), d, a, alpha, eye)
     one = np.ones(1, dtype=np.bool_)
     walk_steps(q[None, :], one, q, np.zeros(1), np.zeros(1, dtype=np.int64))
     path_changes(q[None, :], one, one, np.zeros(1), q, d, a, alpha, 0.1, np.zeros((1, 3), dtype=np.int64),

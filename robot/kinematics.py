@@ -239,6 +239,14 @@ class URKinematics:
         Q = np.ascontiguousarray(np.asarray(Q, dtype=float).reshape(-1, 6))
         return ik_kernels.fk_batch(Q, self._d, self._a, self._alpha, self.T_flange_tcp)
 
+    def joint_line_tcp_step(self, q0: np.ndarray, dq: np.ndarray, u: np.ndarray) -> float:
+        """The largest TCP distance (m) between consecutive samples ``q0 + u[i] dq`` ((6,) rad, ``u`` (n,),
+        n >= 2) of a straight joint path (:func:`robot.ik_kernels.joint_line_tcp_step`)."""
+        return float(ik_kernels.joint_line_tcp_step(np.ascontiguousarray(q0, dtype=float).reshape(6),
+                                                    np.ascontiguousarray(dq, dtype=float).reshape(6),
+                                                    np.ascontiguousarray(u, dtype=float), self._d, self._a,
+                                                    self._alpha, self.T_flange_tcp))
+
     def ik_path(self, T_path: np.ndarray | list[np.ndarray], q_start: np.ndarray) -> list[np.ndarray | None]:
         """The joints along a path of TCP poses (N, 4, 4), each the solution nearest the previous one (the
         first nearest ``q_start`` (6,) rad): what calling :meth:`ik` sample by sample gives (see

@@ -68,10 +68,8 @@ def joint_move_speed(kin: URKinematics, q0: np.ndarray, q1: np.ndarray, joint_sp
     lead = float(np.abs(dq).max())
     if lead <= 0:
         return joint_speed_radps
-    u = _unit_steps(n_samples)
-    P = kin.fk_batch(np.asarray(q0, dtype=float)[None, :] + u[:, None] * dq[None, :])[:, :3, 3]
     # TCP metres per radian of the leading joint, worst sample interval.
-    rate = float(np.linalg.norm(np.diff(P, axis=0), axis=1).max()) / (lead / n_samples)
+    rate = kin.joint_line_tcp_step(q0, dq, _unit_steps(n_samples)) / (lead / n_samples)
     return joint_speed_radps if rate <= 0 else min(joint_speed_radps, tcp_speed_max_mps / rate)
 
 

@@ -155,8 +155,8 @@ def check_trajectory(traj: Trajectory, kin: URKinematics, safety: SafetyConfig, 
     checks.append(_check("workspace", problems,
                          f"all {len(P)} waypoints inside the box {lo.tolist()}..{hi.tolist()} m"))
 
-    problems = [f"{_wp(i, names)}: z={p[2]:.3f} m below the table floor {safety.table_z_m:.3f} m"
-                for i, p in enumerate(P) if not p[2] >= safety.table_z_m]
+    problems = [f"{_wp(i, names)}: z={P[i, 2]:.3f} m below the table floor {safety.table_z_m:.3f} m"
+                for i in np.flatnonzero(~(P[:, 2] >= safety.table_z_m)).tolist()]
     checks.append(_check("table", problems, f"lowest waypoint z={P[:, 2].min():.3f} m >= {safety.table_z_m:.3f} m"))
 
     problems = [f"{name} {getattr(traj_cfg, name):.3f} m/s > max_speed_mps {safety.max_speed_mps:.3f} m/s"
@@ -311,10 +311,11 @@ def _joint_space_checks(mats: np.ndarray, names: list[str], kin: URKinematics, s
                              f"({ConfigSignature(*after[k].tolist())})")
         bounds = np.flatnonzero(np.concatenate([wp[1:] != wp[:-1], [True]]))
         starts = np.concatenate([[0], bounds[:-1] + 1])
+        wp_list, solved_list = wp.tolist(), solved.tolist()
         for s0, s1 in zip(starts.tolist(), bounds.tolist(), strict=True):
-            i = int(wp[s0])
+            i = wp_list[s0]
             per_wp[i] = Q[s0:s1 + 1]
-            at_wp[i] = Q[s1] if solved[s1] else None
+            at_wp[i] = Q[s1] if solved_list[s1] else None
     for i in range(len(mats)):
         if not finite[i]:
             reach.append(f"{_wp(i, names)}: out of reach (pose is not finite)")

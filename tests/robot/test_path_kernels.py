@@ -134,3 +134,15 @@ def test_check_schedule_is_move_bounds_then_schedule_checks(kin):
             assert len(got) == len(expected) == 7 and len(got[0]) > 2
             for x, y in zip(got, expected, strict=True):
                 assert np.array_equal(x, y)
+
+
+def test_joint_line_tcp_step_is_numpys_step(kin):
+    """The largest TCP distance between consecutive samples of a straight joint path: bit-identical to
+    numpy's norm of the differences of the batched FK's positions, on 200 random joint moves."""
+    rng = np.random.default_rng(9)
+    u = np.linspace(0.0, 1.0, 65)
+    for _ in range(200):
+        q0 = Q_START + rng.uniform(-3, 3, 6)
+        dq = rng.uniform(-3, 3, 6) * rng.uniform(0, 1)
+        P = kin.fk_batch(q0[None, :] + u[:, None] * dq[None, :])[:, :3, 3]
+        assert kin.joint_line_tcp_step(q0, dq, u) == float(np.linalg.norm(np.diff(P, axis=0), axis=1).max())
