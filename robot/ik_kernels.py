@@ -1005,7 +1005,9 @@ def warm_up() -> None:
     signature_codes(q[None, :], d, a, alpha, np.zeros((1, 3), dtype=np.int64))
     nearest_turns(q[None, :], q, np.full(6, -2 * _TWO_PI), np.full(6, 2 * _TWO_PI), np.zeros((1, 6)),
                   np.zeros(1, dtype=np.bool_))
-    joint_line_tcp_step(q, q, np.linspace(0.0, 1.0, 3), d, a, alpha, eye)
+    u = np.linspace(0.0, 1.0, 3)
+    u.flags.writeable = False  # as robot.moves hands its shared steps over
+    joint_line_tcp_step(q, q, u, d, a, alpha, eye)
     one = np.ones(1, dtype=np.bool_)
     walk_steps(q[None, :], one, q, np.zeros(1), np.zeros(1, dtype=np.int64))
     path_changes(q[None, :], one, one, np.zeros(1), q, d, a, alpha, 0.1, np.zeros((1, 3), dtype=np.int64),
