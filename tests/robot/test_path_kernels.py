@@ -1,10 +1,14 @@
 """The compiled glue of the checks gives exactly what its numpy formulas give: the walk's joint steps, the
-configuration changes along a path, a move's fractions along its length, and the collision schedule of a
-move in one call against its two kernels called one after the other."""
+configuration changes along a path, a move's fractions along its length, the collision schedule of a
+move in one call against its two kernels called one after the other, the TCP's largest step along a joint
+move, and the lower bounds' search along a segment against the scratch-array search it replaced."""
+
+import math
 
 import numpy as np
 import pytest
 
+from deftrack.core.transforms import make_transform, rotvec_to_matrix
 from robot import ik_kernels
 from robot.collision import _PIECE_RAD
 from robot.config import RobotConfig, SafetyConfig
@@ -146,3 +150,77 @@ def test_joint_line_tcp_step_is_numpys_step(kin):
         dq = rng.uniform(-3, 3, 6) * rng.uniform(0, 1)
         P = kin.fk_batch(q0[None, :] + u[:, None] * dq[None, :])[:, :3, 3]
         assert kin.joint_line_tcp_step(q0, dq, u) == float(np.linalg.norm(np.diff(P, axis=0), axis=1).max())
+
+
+def _direction_on_scratch(W, p, h, k, half, radius, cylinder, S):
+    """The search of robot.ik_kernels._seg_shape_direction written on the scratch rows S[5..7] as it was
+    before it went to scalars (plain Python, the same IEEE operations in the same order)."""
+    def local_gap():
+        if not cylinder:
+            for i in range(3):
+                S[5, i] = S[5, i] - min(h[p, i], max(-h[p, i], S[5, i]))
+            return
+        i, j = (k + 1) % 3, (k + 2) % 3
+        S[5, k] = S[5, k] - min(half, max(-half, S[5, k]))
+        rho = math.sqrt(S[5, i] * S[5, i] + S[5, j] * S[5, j])
+        scale = max(0.0, rho - radius) / rho if rho > 0.0 else 0.0
+        S[5, i] *= scale
+        S[5, j] *= scale
+
+    def gap2(s):
+        for i in range(3):
+            S[5, i] = S[6, i] + s * (S[7, i] - S[6, i])
+        local_gap()
+        return S[5, 0] * S[5, 0] + S[5, 1] * S[5, 1] + S[5, 2] * S[5, 2]
+
+    for i in range(3):
+        S[6, i] = (W[p, 0, i] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, i] * (S[0, 1] - W[p, 1, 3])
+                   + W[p, 2, i] * (S[0, 2] - W[p, 2, 3]))
+        S[7, i] = (W[p, 0, i] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, i] * (S[1, 1] - W[p, 1, 3])
+                   + W[p, 2, i] * (S[1, 2] - W[p, 2, 3]))
+    inv_phi = 0.6180339887498949
+    lo, hi = 0.0, 1.0
+    x1, x2 = hi - inv_phi, inv_phi
+    f1, f2 = gap2(x1), gap2(x2)
+    for _ in range(ik_kernels._GOLDEN_STEPS):
+        if f1 <= f2:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - inv_phi * (hi - lo)
+            f1 = gap2(x1)
+        else:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + inv_phi * (hi - lo)
+            f2 = gap2(x2)
+    s, best = (x1, f1) if f1 <= f2 else (x2, f2)
+    for s_end in (0.0, 1.0):
+        g = gap2(s_end)
+        if g < best:
+            s, best = s_end, g
+    if best < 1e-24:
+        return False
+    gap2(s)
+    norm = math.sqrt(best)
+    for j in range(3):
+        S[4, j] = (W[p, j, 0] * S[5, 0] + W[p, j, 1] * S[5, 1] + W[p, j, 2] * S[5, 2]) / norm
+    return True
+
+
+def test_segment_shape_direction_is_the_scratch_search():
+    """The lower bounds' direction from a box or a cylinder (each axis) to a segment: bit-identical to the
+    search on scratch rows it replaces, on 600 random poses and segments (some touching the shape)."""
+    rng = np.random.default_rng(10)
+    worst = 0.0
+    for trial in range(600):
+        W = np.ascontiguousarray([make_transform(rotvec_to_matrix(rng.normal(size=3)), rng.uniform(-0.3, 0.3, 3))])
+        h = rng.uniform(0.01, 0.2, (1, 3))
+        k, cylinder = trial % 3, trial % 2 == 1
+        half, radius = float(rng.uniform(0.01, 0.2)), float(rng.uniform(0.01, 0.1))
+        S_new, S_old = np.zeros((8, 3)), np.zeros((8, 3))
+        S_new[:2] = S_old[:2] = rng.uniform(-0.4, 0.4, (2, 3))
+        got = ik_kernels._seg_shape_direction(W, 0, h, k, half, radius, cylinder, S_new)
+        expected = _direction_on_scratch(W, 0, h, k, half, radius, cylinder, S_old)
+        assert got == expected
+        if got:
+            assert np.array_equal(S_new[4], S_old[4])
+            worst = max(worst, float(np.abs(S_new[4] - S_old[4]).max()))
+    assert worst == 0.0
