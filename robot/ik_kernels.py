@@ -116,6 +116,28 @@ def _fk_rows(Q: np.ndarray, d: np.ndarray, a: np.ndarray, ca: np.ndarray, sa: np
 
 
 @numba.njit(cache=True, nogil=True)
+def joint_line_tcp_step(q0: np.ndarray, dq: np.ndarray, u: np.ndarray, d: np.ndarray, a: np.ndarray,
+                        alpha: np.ndarray, T_flange_tcp: np.ndarray) -> float:
+    """The largest distance (m) between the TCPs (FK as :func:`fk_batch`) of consecutive samples
+    ``q0 + u[i] dq`` ((6,) rad each, ``u`` (n,)) of a straight joint path; numpy's max of the norms (NaN
+    if one is NaN)."""
+    n = u.shape[0]
+    Q = np.empty((n, 6))
+    for i in range(n):
+        for j in range(6):
+            Q[i, j] = q0[j] + u[i] * dq[j]
+    F = np.zeros((n, 4, 4))
+    _fk_rows(Q, d, a, np.cos(alpha), np.sin(alpha), T_flange_tcp, F)
+    worst = 0.0
+    for i in range(n - 1):
+        dx, dy, dz = F[i + 1, 0, 3] - F[i, 0, 3], F[i + 1, 1, 3] - F[i, 1, 3], F[i + 1, 2, 3] - F[i, 2, 3]
+        v = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if i == 0 or (worst == worst and (v != v or v > worst)):
+            worst = v
+    return worst
+
+
+@numba.njit(cache=True, nogil=True)
 def signature_codes(Q: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarray, out: np.ndarray) -> None:
     """``out`` (M, 3) int64 := the configuration of each row of ``Q`` (M, 6) rad, each +1 or -1: the shoulder
     (the sign of q1 - atan2 of the wrist centre - pi / 2, taken into (-pi, pi]), the elbow (sign of
@@ -130,6 +152,93 @@ def signature_codes(Q: np.ndarray, d: np.ndarray, a: np.ndarray, alpha: np.ndarr
         out[k, 0] = 1 if w >= 0 else -1
         out[k, 1] = 1 if math.sin(Q[k, 2]) >= 0 else -1
         out[k, 2] = 1 if math.sin(Q[k, 4]) >= 0 else -1
+
+
+@numba.njit(cache=True, nogil=True)
+def _largest(v: np.ndarray) -> tuple[float, int]:
+    """(max, argmax) of ``v`` (6,) as numpy gives them: NaN and its first index where there is one, else the
+    largest and the first index holding it."""
+    best, at = v[0], 0
+    for j in range(1, v.shape[0]):
+        if best != best:
+            break
+        if v[j] != v[j] or v[j] > best:
+            best, at = v[j], j
+    return best, at
+
+
+@numba.njit(cache=True, nogil=True)
+def walk_steps(Q: np.ndarray, solved: np.ndarray, q_from: np.ndarray, step_rad: np.ndarray,
+               step_joint: np.ndarray) -> None:
+    """``step_rad`` (N,) := each solved sample's largest joint change (rad) from the joints of the last solved
+    sample before it (``q_from`` (6,) rad for the first), ``step_joint`` (N,) the joint (0-5) changing most
+    (the first of equals); 0 and 0 where not solved. ``Q`` (N, 6) rad."""
+    dq = np.empty(6)
+    last = -1
+    for i in range(Q.shape[0]):
+        if not solved[i]:
+            step_rad[i], step_joint[i] = 0.0, 0
+            continue
+        for j in range(6):
+            dq[j] = abs(Q[i, j] - (Q[last, j] if last >= 0 else q_from[j]))
+        step_rad[i], step_joint[i] = _largest(dq)
+        last = i
+
+
+@numba.njit(cache=True, nogil=True)
+def path_changes(Q: np.ndarray, solved: np.ndarray, line: np.ndarray, step: np.ndarray, q_current: np.ndarray,
+                 d: np.ndarray, a: np.ndarray, alpha: np.ndarray, step_limit_rad: float, before: np.ndarray,
+                 after: np.ndarray, flagged: np.ndarray, sig_last: np.ndarray) -> float:
+    """The configuration along the samples ``Q`` (N, 6) rad of a path (``solved`` (N,): those with joints;
+    ``line`` (N,): those on a linear move; ``step`` (N,) rad their joint steps) from ``q_current`` (6,):
+    ``before`` / ``after`` (N, 3) := for each solved sample the configuration (:func:`signature_codes`) of
+    the solved sample before it (of ``q_current`` for the first) and its own, 0 elsewhere; ``flagged`` (N,)
+    := not solved, or on a line with a configuration change or a step above ``step_limit_rad``;
+    ``sig_last`` (3,) := the last solved sample's configuration (``q_current``'s without one). Returns the
+    largest step of the solved samples on a line (numpy's max: NaN if one is NaN; 0 without any)."""
+    n = Q.shape[0]
+    m = 0
+    for k in range(n):
+        if solved[k]:
+            m += 1
+    Qs = np.empty((m + 1, 6))
+    for j in range(6):
+        Qs[0, j] = q_current[j]
+    r = 1
+    for k in range(n):
+        if solved[k]:
+            for j in range(6):
+                Qs[r, j] = Q[k, j]
+            r += 1
+    codes = np.empty((m + 1, 3), dtype=np.int64)
+    signature_codes(Qs, d, a, alpha, codes)
+    for j in range(3):
+        sig_last[j] = codes[m, j]
+    largest = 0.0
+    any_on_line = False
+    r = 1
+    for k in range(n):
+        for j in range(3):
+            before[k, j] = 0
+            after[k, j] = 0
+        if not solved[k]:
+            flagged[k] = True
+            continue
+        changed = False
+        for j in range(3):
+            before[k, j] = codes[r - 1, j]
+            after[k, j] = codes[r, j]
+            if codes[r, j] != codes[r - 1, j]:
+                changed = True
+        r += 1
+        flagged[k] = line[k] and (changed or step[k] > step_limit_rad)
+        if line[k]:
+            v = step[k]
+            if not any_on_line:
+                largest, any_on_line = v, True
+            elif largest == largest and (v != v or v > largest):
+                largest = v
+    return largest
 
 
 @numba.njit(cache=True, nogil=True)
@@ -399,6 +508,27 @@ def path_bounds(Q: np.ndarray, placements: np.ndarray, part_joint: np.ndarray, p
 
 
 @numba.njit(cache=True, nogil=True)
+def move_fractions(seg_len_m: np.ndarray, counts: np.ndarray, length_m: float, out: np.ndarray) -> None:
+    """``out`` (1 + sum(counts),) := how far along a move (0..1, by TCP distance) its start and each of its
+    samples are: the move is lines of ``seg_len_m`` (L,) m (``length_m`` their sum), ``counts`` (L,) samples
+    into each, sample k (1..n) of the n into a line k / n of the way along it, after the lines before it;
+    a move of no length: 0 then 1 for every sample."""
+    out[0] = 0.0
+    at = 1
+    if not length_m > 0:
+        for r in range(1, out.shape[0]):
+            out[r] = 1.0
+        return
+    done = 0.0
+    for i in range(counts.shape[0]):
+        c = counts[i]
+        for k in range(1, c + 1):
+            out[at] = (done + seg_len_m[i] * k / c) / length_m
+            at += 1
+        done += seg_len_m[i]
+
+
+@numba.njit(cache=True, nogil=True)
 def move_bounds(Q_knots: np.ndarray, F_knots: np.ndarray, T_flange: np.ndarray, piece_rad: float,
                 placements: np.ndarray, part_joint: np.ndarray, part_centre: np.ndarray, part_radius: np.ndarray,
                 joints: np.ndarray, lever: np.ndarray, flange_groups: np.ndarray, flange_arms: np.ndarray):
@@ -512,31 +642,40 @@ def _seg_seg(S: np.ndarray) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _local_gap(h: np.ndarray, p: int, k: int, half: float, radius: float, cylinder: bool, S: np.ndarray) -> None:
-    """``S[5]`` (3,) := the vector from the nearest point of a shape centred at its frame's origin to the
-    point ``S[5]`` (its frame): a box of half extents ``h[p]`` (3,), or (``cylinder``) a cylinder of
-    ``radius`` and half-length ``half`` along axis ``k``."""
+def _local_gap(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, s: float, h0: float, h1: float,
+               h2: float, k: int, half: float, radius: float, cylinder: bool) -> tuple[float, float, float]:
+    """The vector (3 floats, the shape's frame) from the nearest point of a shape centred at its frame's origin
+    to the point ``a + s (b - a)`` of the segment a-b (the shape's frame): a box of half extents h, or
+    (``cylinder``) a cylinder of ``radius`` and half-length ``half`` along axis ``k``. On scalars (an array
+    for the point cost more than the arithmetic)."""
+    x0, x1, x2 = a0 + s * (b0 - a0), a1 + s * (b1 - a1), a2 + s * (b2 - a2)
     if not cylinder:
-        for i in range(3):
-            S[5, i] = S[5, i] - min(h[p, i], max(-h[p, i], S[5, i]))
-        return
-    i, j = (k + 1) % 3, (k + 2) % 3
-    S[5, k] = S[5, k] - min(half, max(-half, S[5, k]))
-    rho = math.sqrt(S[5, i] * S[5, i] + S[5, j] * S[5, j])
+        return x0 - min(h0, max(-h0, x0)), x1 - min(h1, max(-h1, x1)), x2 - min(h2, max(-h2, x2))
+    # Along the axis (c) and the two axes after it in turn (u, v): the cylinder as if its axis were z.
+    if k == 0:
+        c, u, v = x0, x1, x2
+    elif k == 1:
+        c, u, v = x1, x2, x0
+    else:
+        c, u, v = x2, x0, x1
+    c = c - min(half, max(-half, c))
+    rho = math.sqrt(u * u + v * v)
     scale = max(0.0, rho - radius) / rho if rho > 0.0 else 0.0
-    S[5, i] *= scale
-    S[5, j] *= scale
+    u *= scale
+    v *= scale
+    if k == 0:
+        return c, u, v
+    if k == 1:
+        return v, c, u
+    return u, v, c
 
 
 @numba.njit(cache=True, nogil=True)
-def _gap2_at(h: np.ndarray, p: int, k: int, half: float, radius: float, cylinder: bool, s: float,
-             S: np.ndarray) -> float:
-    """Squared distance from the point ``S[6] + s (S[7] - S[6])`` (the shape's frame) to the shape of
-    :func:`_local_gap`; the vector to it left in ``S[5]``."""
-    for i in range(3):
-        S[5, i] = S[6, i] + s * (S[7, i] - S[6, i])
-    _local_gap(h, p, k, half, radius, cylinder, S)
-    return S[5, 0] * S[5, 0] + S[5, 1] * S[5, 1] + S[5, 2] * S[5, 2]
+def _gap2_at(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, s: float, h0: float, h1: float,
+             h2: float, k: int, half: float, radius: float, cylinder: bool) -> float:
+    """Squared length of :func:`_local_gap` (the same arguments)."""
+    g0, g1, g2 = _local_gap(a0, a1, a2, b0, b1, b2, s, h0, h1, h2, k, half, radius, cylinder)
+    return g0 * g0 + g1 * g1 + g2 * g2
 
 
 @numba.njit(cache=True, nogil=True)
@@ -546,35 +685,39 @@ def _seg_shape_direction(W: np.ndarray, p: int, h: np.ndarray, k: int, half: flo
     half extents ``h[p]``) at the pose ``W[p]`` (4, 4) to the segment ``S[0]``-``S[1]`` (base frame), through
     the segment's point nearest the shape (a golden-section search on the squared distance, convex along the
     segment, and its two ends); False where that point is in the shape (no direction separates them)."""
-    for i in range(3):
-        S[6, i] = (W[p, 0, i] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, i] * (S[0, 1] - W[p, 1, 3])
-                   + W[p, 2, i] * (S[0, 2] - W[p, 2, 3]))
-        S[7, i] = (W[p, 0, i] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, i] * (S[1, 1] - W[p, 1, 3])
-                   + W[p, 2, i] * (S[1, 2] - W[p, 2, 3]))
+    # The segment's ends in the shape's frame.
+    a0 = W[p, 0, 0] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, 0] * (S[0, 1] - W[p, 1, 3]) + W[p, 2, 0] * (S[0, 2] - W[p, 2, 3])
+    a1 = W[p, 0, 1] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, 1] * (S[0, 1] - W[p, 1, 3]) + W[p, 2, 1] * (S[0, 2] - W[p, 2, 3])
+    a2 = W[p, 0, 2] * (S[0, 0] - W[p, 0, 3]) + W[p, 1, 2] * (S[0, 1] - W[p, 1, 3]) + W[p, 2, 2] * (S[0, 2] - W[p, 2, 3])
+    b0 = W[p, 0, 0] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, 0] * (S[1, 1] - W[p, 1, 3]) + W[p, 2, 0] * (S[1, 2] - W[p, 2, 3])
+    b1 = W[p, 0, 1] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, 1] * (S[1, 1] - W[p, 1, 3]) + W[p, 2, 1] * (S[1, 2] - W[p, 2, 3])
+    b2 = W[p, 0, 2] * (S[1, 0] - W[p, 0, 3]) + W[p, 1, 2] * (S[1, 1] - W[p, 1, 3]) + W[p, 2, 2] * (S[1, 2] - W[p, 2, 3])
+    h0, h1, h2 = h[p, 0], h[p, 1], h[p, 2]
     inv_phi = 0.6180339887498949
     lo, hi = 0.0, 1.0
     x1, x2 = hi - inv_phi, inv_phi
-    f1, f2 = _gap2_at(h, p, k, half, radius, cylinder, x1, S), _gap2_at(h, p, k, half, radius, cylinder, x2, S)
+    f1 = _gap2_at(a0, a1, a2, b0, b1, b2, x1, h0, h1, h2, k, half, radius, cylinder)
+    f2 = _gap2_at(a0, a1, a2, b0, b1, b2, x2, h0, h1, h2, k, half, radius, cylinder)
     for _ in range(_GOLDEN_STEPS):
         if f1 <= f2:
             hi, x2, f2 = x2, x1, f1
             x1 = hi - inv_phi * (hi - lo)
-            f1 = _gap2_at(h, p, k, half, radius, cylinder, x1, S)
+            f1 = _gap2_at(a0, a1, a2, b0, b1, b2, x1, h0, h1, h2, k, half, radius, cylinder)
         else:
             lo, x1, f1 = x1, x2, f2
             x2 = lo + inv_phi * (hi - lo)
-            f2 = _gap2_at(h, p, k, half, radius, cylinder, x2, S)
+            f2 = _gap2_at(a0, a1, a2, b0, b1, b2, x2, h0, h1, h2, k, half, radius, cylinder)
     s, best = (x1, f1) if f1 <= f2 else (x2, f2)
     for s_end in (0.0, 1.0):
-        g = _gap2_at(h, p, k, half, radius, cylinder, s_end, S)
+        g = _gap2_at(a0, a1, a2, b0, b1, b2, s_end, h0, h1, h2, k, half, radius, cylinder)
         if g < best:
             s, best = s_end, g
     if best < 1e-24:
         return False
-    _gap2_at(h, p, k, half, radius, cylinder, s, S)
+    g0, g1, g2 = _local_gap(a0, a1, a2, b0, b1, b2, s, h0, h1, h2, k, half, radius, cylinder)
     norm = math.sqrt(best)
     for j in range(3):
-        S[4, j] = (W[p, j, 0] * S[5, 0] + W[p, j, 1] * S[5, 1] + W[p, j, 2] * S[5, 2]) / norm
+        S[4, j] = (W[p, j, 0] * g0 + W[p, j, 1] * g1 + W[p, j, 2] * g2) / norm
     return True
 
 
@@ -809,6 +952,37 @@ def schedule_checks(Q: np.ndarray, Bt: np.ndarray, placements: np.ndarray, part_
     return cfg_t[:n_cfg].copy(), sorted_cfg, sorted_pair, sorted_lb, n_cell
 
 
+
+@numba.njit(cache=True, nogil=True)
+def check_schedule(Q_knots: np.ndarray, F_knots: np.ndarray, T_flange: np.ndarray, piece_rad: float,
+                   placements: np.ndarray, g_joint: np.ndarray, g_centre: np.ndarray, g_radius: np.ndarray,
+                   g_mask: np.ndarray, g_lever: np.ndarray, flange_groups: np.ndarray, flange_arms: np.ndarray,
+                   part_joint: np.ndarray, part_T: np.ndarray, kind: np.ndarray, axis: np.ndarray, half: np.ndarray,
+                   radius: np.ndarray, h: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray, pair_on: np.ndarray,
+                   pair_kind: np.ndarray, g_ptr: np.ndarray, g_pairs: np.ndarray, clearance_m: float):
+    """:func:`move_bounds` of one move, then :func:`schedule_checks` along its joint path, in one call (the
+    arguments are theirs). Returns (the joints (C, 6) rad and the fractions of the move (C,) at the
+    configurations schedule_checks picked, then its results: their knot-index parameters (C,), and per
+    record its configuration, its pair and its lower bound, and the number of the cell's records)."""
+    Q, F, Bt = move_bounds(Q_knots, F_knots, T_flange, piece_rad, placements, g_joint, g_centre, g_radius, g_mask,
+                           g_lever, flange_groups, flange_arms)
+    cfg_t, rec_cfg, rec_pair, rec_lb, n_cell = schedule_checks(
+        Q, Bt, placements, part_joint, part_T, kind, axis, half, radius, h, pair_a, pair_b, pair_on, pair_kind,
+        g_ptr, g_pairs, clearance_m)
+    # Each configuration's joints and fraction, as schedule_checks interpolates them between the knots.
+    N = Q.shape[0]
+    C = cfg_t.shape[0]
+    Qc = np.empty((C, 6))
+    Fc = np.empty(C)
+    for c in range(C):
+        t = cfg_t[c]
+        k = min(int(t), N - 2) if N > 1 else 0
+        u = t - k
+        for j in range(6):
+            Qc[c, j] = Q[k, j] + u * (Q[k + 1, j] - Q[k, j]) if N > 1 else Q[0, j]
+        Fc[c] = F[k] + u * (F[k + 1] - F[k]) if N > 1 else F[0]
+    return Qc, Fc, cfg_t, rec_cfg, rec_pair, rec_lb, n_cell
+
 _warm = False
 
 
@@ -831,6 +1005,13 @@ def warm_up() -> None:
     signature_codes(q[None, :], d, a, alpha, np.zeros((1, 3), dtype=np.int64))
     nearest_turns(q[None, :], q, np.full(6, -2 * _TWO_PI), np.full(6, 2 * _TWO_PI), np.zeros((1, 6)),
                   np.zeros(1, dtype=np.bool_))
+    u = np.linspace(0.0, 1.0, 3)
+    u.flags.writeable = False  # as robot.moves hands its shared steps over
+    joint_line_tcp_step(q, q, u, d, a, alpha, eye)
+    one = np.ones(1, dtype=np.bool_)
+    walk_steps(q[None, :], one, q, np.zeros(1), np.zeros(1, dtype=np.int64))
+    path_changes(q[None, :], one, one, np.zeros(1), q, d, a, alpha, 0.1, np.zeros((1, 3), dtype=np.int64),
+                 np.zeros((1, 3), dtype=np.int64), np.zeros(1, dtype=np.bool_), np.zeros(3, dtype=np.int64))
     path_bounds(np.vstack((q, q)), np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)),
                 np.zeros(1), np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)))
     # Three parts on joint 6 (a segment, a box, a half-space) and their three pairs, in one group.
@@ -839,7 +1020,15 @@ def warm_up() -> None:
                     np.array([6, 0, 0]), np.ascontiguousarray(np.tile(eye, (3, 1, 1))), kind, np.array([2, 0, 2]),
                     np.full(3, 0.1), np.full(3, 0.01), np.full((3, 3), 0.1), np.array([0, 0, 1]), np.array([1, 2, 2]),
                     np.ones(3, dtype=np.bool_), np.array([0, 1, 1]), np.array([0, 3]), np.array([0, 1, 2]), 0.01)
+    move_fractions(np.ones(2), np.array([1, 2]), 2.0, np.zeros(4))
     for T_flange in (np.zeros((0, 4, 4)), np.ascontiguousarray(np.tile(eye, (2, 1, 1)))):
+        check_schedule(np.vstack((q, q + 0.1)), np.array([0.0, 1.0]), T_flange, 0.05,
+                       np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)), np.zeros(1),
+                       np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)), np.array([0]), np.ones(1),
+                       np.array([6, 0, 0]), np.ascontiguousarray(np.tile(eye, (3, 1, 1))), kind, np.array([2, 0, 2]),
+                       np.full(3, 0.1), np.full(3, 0.01), np.full((3, 3), 0.1), np.array([0, 0, 1]),
+                       np.array([1, 2, 2]), np.ones(3, dtype=np.bool_), np.array([0, 1, 1]), np.array([0, 3]),
+                       np.array([0, 1, 2]), 0.01)
         move_bounds(np.vstack((q, q + 0.1)), np.array([0.0, 1.0]), T_flange, 0.05,
                     np.ascontiguousarray(np.tile(eye, (6, 1, 1))), np.array([6]), np.zeros((1, 3)), np.zeros(1),
                     np.ones((1, 6), dtype=np.bool_), np.ones((1, 6)), np.array([0]), np.ones(1))
