@@ -223,14 +223,20 @@ def _ransac_line(t: np.ndarray, s: np.ndarray, iterations: int, thr: float,
                  rng: np.random.Generator) -> np.ndarray | None:
     """Inlier mask of the best line ``s = a t + b`` through a pair of the points: adaptive RANSAC (at most
     ``iterations`` pairs, in chunks, stopping once the best line's support makes a better one unlikely);
-    None when no pair spans a line. (``kernels.curve_fits`` refits it by least squares.)"""
+    None when no pair spans a line. (``kernels.curve_fits`` refits it by least squares.)
+
+    The pairs are the draws ``rng.integers(0, n, k)`` for the first points of a chunk of k, then for
+    the second ones, chunk after chunk: drawn all at once for every chunk there may be (one call; numpy's
+    Generator gives the same numbers in one call as in consecutive calls with the same bound). The frame
+    draws nothing after this, so the draws left unused change nothing."""
     n = t.size
     best_score, best_res = -np.inf, None
     done, needed = 0, float(iterations)
+    draws = rng.integers(0, n, 2 * iterations)
     while done < min(iterations, needed):
         k = min(RANSAC_CHUNK, iterations - done)
-        i = rng.integers(0, n, k)
-        j = rng.integers(0, n, k)
+        i = draws[2 * done:2 * done + k]
+        j = draws[2 * done + k:2 * done + 2 * k]
         done += k
         # The chunk's hypotheses scored in one compiled pass (no (k, N) residual arrays).
         used, score, res = kernels.line_pair_scores(t, s, i, j, float(thr))

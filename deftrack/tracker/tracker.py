@@ -18,6 +18,7 @@ supported by at least ``min_line_points`` maxima whose median deformation reache
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -66,12 +67,20 @@ class _Clock:
         return self.ms
 
 
+@functools.lru_cache(maxsize=4)
+def _pinhole_axes(intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """(1, W) and (H, 1) float32 normalised coordinates of the pixel columns and rows of an undistorted
+    image, once per camera (the boxes of its frames are slices of them). Not to be written to."""
+    xn = ((np.arange(intr.width, dtype=np.float32) - np.float32(intr.ppx)) / np.float32(intr.fx))[None, :]
+    yn = ((np.arange(intr.height, dtype=np.float32) - np.float32(intr.ppy)) / np.float32(intr.fy))[:, None]
+    return xn, yn
+
+
 def _normalised_grid(intr: Intrinsics, x0: int, y0: int, w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
     """Normalised (undistorted) coordinates of a pixel box, as float32 arrays broadcasting to (h, w)."""
     if not intr.has_distortion:
-        xn = ((np.arange(x0, x0 + w, dtype=np.float32) - np.float32(intr.ppx)) / np.float32(intr.fx))[None, :]
-        yn = ((np.arange(y0, y0 + h, dtype=np.float32) - np.float32(intr.ppy)) / np.float32(intr.fy))[:, None]
-        return xn, yn
+        xn, yn = _pinhole_axes(intr)
+        return xn[:, x0:x0 + w], yn[y0:y0 + h]
     vv, uu = np.mgrid[y0:y0 + h, x0:x0 + w]
     rays = pixel_rays(intr, np.column_stack([uu.ravel(), vv.ravel()]))
     return rays[:, 0].reshape(h, w).astype(np.float32), rays[:, 1].reshape(h, w).astype(np.float32)
