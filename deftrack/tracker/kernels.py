@@ -1590,25 +1590,47 @@ def line_on_face(defo, ui, vi, rays, R, origin, coef, steps, poly, inward, grow,
 @numba.njit(**_JIT)
 def robust_max(v, window, percentile):  # pragma: no cover - compiled
     """The ``percentile`` (linear interpolation between order statistics, numpy's default) of the running
-    median over ``window`` (odd) neighbouring values of the (N,) float64 ``v`` (N >= window)."""
+    median over ``window`` (odd) neighbouring values of the (N,) float64 ``v`` (N >= window, finite)."""
     n = v.shape[0] - window + 1
     running = np.empty(n)
+    # The window kept sorted as it slides: the value leaving it is replaced by the one entering, moved
+    # to its place (a few values: a library sort's set-up costs more than the work).
     buf = np.empty(window)
-    for i in range(n):
-        # The window sorted by insertion (a few values: a library sort's set-up costs more than the work).
-        for j in range(window):
-            x = v[i + j]
-            k = j
-            while k > 0 and buf[k - 1] > x:
-                buf[k] = buf[k - 1]
-                k -= 1
-            buf[k] = x
+    for j in range(window):
+        x = v[j]
+        k = j
+        while k > 0 and buf[k - 1] > x:
+            buf[k] = buf[k - 1]
+            k -= 1
+        buf[k] = x
+    running[0] = buf[window // 2]
+    for i in range(1, n):
+        old, x = v[i - 1], v[i + window - 1]
+        p = 0
+        while p < window - 1 and buf[p] != old:
+            p += 1
+        if x >= buf[p]:
+            while p < window - 1 and buf[p + 1] < x:
+                buf[p] = buf[p + 1]
+                p += 1
+        else:
+            while p > 0 and buf[p - 1] > x:
+                buf[p] = buf[p - 1]
+                p -= 1
+        buf[p] = x
         running[i] = buf[window // 2]
-    running.sort()
+    # The two order statistics the percentile lies between, by selection (no full sort): the lower one
+    # partitioned into place, the upper one the least of those after it.
     pos = (n - 1) * percentile / 100.0
     lo = int(np.floor(pos))
-    hi = min(lo + 1, n - 1)
-    return running[lo] + (pos - lo) * (running[hi] - running[lo])
+    part = np.partition(running, lo)
+    below = part[lo]
+    above = below
+    if lo + 1 < n:
+        above = part[lo + 1]
+        for i in range(lo + 2, n):
+            above = min(above, part[i])
+    return below + (pos - lo) * (above - below)
 
 
 @numba.njit(**_JIT)

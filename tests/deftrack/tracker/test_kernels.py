@@ -555,6 +555,28 @@ def test_robust_max_and_smooth_line_equal_the_numpy_reference() -> None:
         for window in (3, 5, 7):
             if n >= window:
                 assert kernels.robust_max(v, window, 95.0) == _robust_max_reference(v, window)
+    # The sliding sorted window and the selection of the two order statistics on 300 more profiles, a third
+    # of them quantised to 1 mm (ties within a window and between running medians) and runs of spikes:
+    # no difference from the fully sorted running medians interpolated as the kernel does; from numpy's
+    # percentile (which interpolates from the upper order statistic past the midpoint) within an ulp.
+    worst_sorted = worst_numpy = 0.0
+    for trial in range(300):
+        n = int(rng.integers(7, 600))
+        v = 0.008 + rng.normal(0.0, 0.002, n)
+        if trial % 3 == 0:
+            v = np.round(v, 3)
+        start = int(rng.integers(0, n - 3))
+        v[start:start + int(rng.integers(1, 4))] += 0.02
+        for window in (3, 5, 7):
+            got = kernels.robust_max(v, window, 95.0)
+            running = np.sort(np.median(np.lib.stride_tricks.sliding_window_view(v, window), axis=1))
+            pos = (running.size - 1) * 95.0 / 100.0
+            lo = int(np.floor(pos))
+            hi = min(lo + 1, running.size - 1)
+            worst_sorted = max(worst_sorted, abs(got - (running[lo] + (pos - lo) * (running[hi] - running[lo]))))
+            worst_numpy = max(worst_numpy, abs(got - _robust_max_reference(v, window)))
+    assert worst_sorted == 0.0
+    assert worst_numpy <= 2e-16
     for lo_old, hi_old, shift in ((100, 300, 0.5), (150, 260, 3.0), (250, 400, 0.2), (100, 300, 9.0)):
         t_new, t_old = np.arange(120.0, 320.0), np.arange(float(lo_old), float(hi_old))
         s_new = 0.3 * t_new + rng.normal(0.0, 0.4, t_new.size)
