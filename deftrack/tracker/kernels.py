@@ -464,9 +464,24 @@ def scan_maxima(d, stride, floor_m, k, run_level, run_factor):  # pragma: no cov
             last_low = n - 1
         if n_valid:
             n_lines += 1
+        # The deepest value between them from eight running maxima (of finite values the same in any
+        # order; a zero is too shallow to count, whatever its sign): no chain of dependent comparisons
+        # along the whole line.
+        seg = row[first_low + 1:max(last_low, first_low + 1)]
+        ns = seg.shape[0]
+        m8 = np.full(8, np.float32(-1.0))
+        j = 0
+        while j + 8 <= ns:
+            for q in range(8):
+                x = seg[j + q]
+                m8[q] = x if x > m8[q] else m8[q]
+            j += 8
         best = np.float32(-1.0)
-        for j in range(first_low + 1, last_low):
-            best = max(best, row[j])
+        for q in range(8):
+            best = max(best, m8[q])
+        while j < ns:
+            best = max(best, seg[j])
+            j += 1
         if not best >= floor_m:
             continue
         idx = first_low + 1
