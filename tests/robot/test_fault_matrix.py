@@ -175,8 +175,12 @@ def assert_stopped_by_watchdog(emulator, motion: dict, last_possible_kick_t: flo
     kinds: dict[str, int] = {}
     for e in events:
         kinds[e["event"]] = kinds.get(e["event"], 0) + 1
-    assert len(fired) == 1, (kinds, [e for e in events if e["event"] in ("program_stopped", "command", "fault",
-                                                                        "connections_dropped", "motion_end")])
+    if len(fired) != 1:
+        # The whole record as text (a repr of it is cut short in the report): which of the watchdog's
+        # conditions held is read from it.
+        pytest.fail(f"{len(fired)} watchdog events; events {kinds}; record:\n"
+                    + "\n".join(json.dumps({k: v for k, v in e.items() if k != "fields"}) for e in events
+                                 if e["event"] not in ("dashboard", "script_bytes")))
     assert motion["end_reason"] == "watchdog"
     # Writes sent just before the kill sit in the socket buffer until the emulator's session thread reads
     # (and stamps) them. A dead process sends nothing, so this only bounds that stamping lag; the stop
