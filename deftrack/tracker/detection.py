@@ -136,9 +136,8 @@ def detect_object(color_rgb: np.ndarray, depth: np.ndarray, cfg: DetectionConfig
     # there is depth: one interval per row of the convex fill; and in the same pass a contiguous copy of the
     # box's depth (a few hundred kB): the kernels that read it per pixel run several times faster on
     # contiguous rows than on a view into the frame, and it is writable also when the frame is not.
-    aoi, d = kernels.eroded_convex_aoi(filled, _half_widths(2 * cfg.edge_erode_px + 1), np.ascontiguousarray(depth),
-                                       int(Y0), int(X0))
-    n_aoi = int(np.count_nonzero(aoi))
+    aoi, d, n_aoi = kernels.eroded_convex_aoi(filled, _half_widths(2 * cfg.edge_erode_px + 1),
+                                              np.ascontiguousarray(depth), int(Y0), int(X0))
     if n_aoi < 3:
         return "the white object has no valid depth"
     return Detection((int(X0), int(Y0), int(bw), int(bh)), aoi, d, n_aoi)

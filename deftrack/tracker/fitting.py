@@ -100,30 +100,25 @@ def extend_along(model: LineModel, defo: np.ndarray, origin_px: tuple[int, int],
         return model
     x0, y0 = origin_px
     d = defo if model.scan == "rows" else defo.T
-    n_t, n_s = d.shape
     t0, s0 = (y0, x0) if model.scan == "rows" else (x0, y0)
-    t_all = np.arange(t0, t0 + n_t, dtype=np.float64)
-    s_pred = model.curve(t_all)
-    si = np.rint(s_pred).astype(np.int64) - s0
-    # The deepest point at the window's edge means the curve runs up a wall, unless the window sees a
-    # broad, flat groove bottom (a wide groove: the edge is barely deeper than the centre).
-    s_meas, ok = kernels.ridge_along(d, si, int(half_window_px), float(floor_m), float(deepest_m))
-    s_meas += s0
-    lo = int(model.t[0] - t0)
-    hi = int(model.t[-1] - t0)
-    new_lo, new_hi = kernels.run_around(ok, lo, hi)
-    if new_lo >= lo and new_hi <= hi:
-        return model
-    # (np.concatenate: np.r_'s own overhead is several times the work on these few points.)
-    t_fit = np.concatenate((model.t, t_all[new_lo:lo], t_all[hi + 1:new_hi + 1]))
-    s_fit = np.concatenate((model.s, s_meas[new_lo:lo], s_meas[hi + 1:new_hi + 1]))
+    t, s = kernels.float_vector(model.t), kernels.float_vector(model.s)
     if isinstance(model.curve, Poly):
-        curve = Poly(t_fit, s_fit, max(1, model.degree))
-    else:
-
-        order = np.argsort(t_fit)
-        curve = make_smoothing_spline(t_fit[order], s_fit[order])
-    ts = t_all[new_lo:new_hi + 1]
+        # Ridge, span and refit in one compiled call.
+        p = model.curve
+        widened, c, h, coef, ts, ss = kernels.extend_poly(d, t, s, p.c, p.h, p.coef, int(model.degree), int(t0),
+                                                          int(s0), int(half_window_px), float(floor_m),
+                                                          float(deepest_m))
+        if not widened:
+            return model
+        return LineModel(model.scan, ts, ss, model.shape, model.degree, model.inliers, model.rms_px,
+                         Poly.of(c, h, coef, max(1, model.degree)))
+    s_pred = model.curve(np.arange(t0, t0 + d.shape[0], dtype=np.float64))
+    widened, ts, t_fit, s_fit = kernels.ridge_span(d, kernels.float_vector(s_pred), t, s, int(t0), int(s0),
+                                                   int(half_window_px), float(floor_m), float(deepest_m))
+    if not widened:
+        return model
+    order = np.argsort(t_fit)
+    curve = make_smoothing_spline(t_fit[order], s_fit[order])
     return LineModel(model.scan, ts, curve(ts), model.shape, model.degree, model.inliers, model.rms_px, curve)
 
 
@@ -256,27 +251,25 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
     """
     if maxima.t.size < cfg.min_line_points:
         return f"only {maxima.t.size} scan lines reach half of min_deformation_m (need {cfg.min_line_points})"
-    strong = maxima.value_m >= 0.5 * median_of(maxima.value_m)
-    t, s = maxima.t[strong], maxima.s[strong]
+    t, s, strong_idx = kernels.strong_maxima(kernels.float_vector(maxima.value_m), kernels.float_vector(maxima.t),
+                                             kernels.float_vector(maxima.s))
     thr = cfg.ransac_threshold_px
     inl = _ransac_line(t, s, cfg.ransac_iterations, thr, rng)
-    got = 0
-    if inl is not None:
-        # Steps 1-2 past RANSAC's draws in one compiled call: the line's least squares, the polynomials grown
-        # from it and the degree the criterion and the sagitta choose.
-        ok, got, degree, c, h, coef, inl = kernels.curve_fits(
-            t, s, inl, float(thr), int(cfg.min_line_points), int(cfg.max_poly_degree), cfg.curve != "never",
-            _SIGMA_FLOOR_PX, _MIN_SAGITTA_PX)
-        got = int(got) if ok else 0
-    if got < cfg.min_line_points:
+    if inl is None:
+        return f"no line through the deepest points (0 of {t.size} agree, need {cfg.min_line_points})"
+    # Steps 1-2 past RANSAC's draws in one compiled call: the line's least squares, the polynomials grown
+    # from it, the degree the criterion and the sagitta choose, and the chosen one's samples.
+    status, got, n_inl, degree, c, h, coef, inl, ts, ss, rms, inliers = kernels.fitted_curve(
+        t, s, inl, strong_idx, maxima.t.size, float(thr), int(cfg.min_line_points), int(cfg.max_poly_degree),
+        cfg.curve != "never", _SIGMA_FLOOR_PX, _MIN_SAGITTA_PX)
+    if status == 1:
         return f"no line through the deepest points ({got} of {t.size} agree, need {cfg.min_line_points})"
-    poly = Poly.of(c, h, coef, degree)
-    if inl.sum() < cfg.min_line_points:
-        return f"no line through the deepest points ({int(inl.sum())} of {t.size} agree)"
-    t_in = t[inl]
-    ts = np.arange(np.ceil(t_in.min()), np.floor(t_in.max()) + 1.0)
-    if cfg.curve == "spline" and degree > 1 and inl.sum() > 5:
-
+    if status == 2:
+        return f"no line through the deepest points ({n_inl} of {t.size} agree)"
+    curve: Callable[[np.ndarray], np.ndarray] = Poly.of(c, h, coef, degree)
+    shape = "line" if degree == 1 else "curve"
+    if cfg.curve == "spline" and degree > 1 and n_inl > 5:
+        t_in = t[inl]
         spline = make_smoothing_spline(t_in, s[inl])
         t_lo, t_hi = float(t_in.min()), float(t_in.max())
         slope = float(np.polyfit(t_in, s[inl], 1)[0])
@@ -286,17 +279,10 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
             inner = np.clip(tt, t_lo, t_hi)
             return spline(inner) + slope * (tt - inner)
 
-        shape = "curve"
-    else:
-        curve = poly
-
-        shape = "line" if degree == 1 else "curve"
-    ss = curve(ts)
-    r = curve(t_in) - s[inl]
-    rms = float(np.sqrt((r * r).sum() / r.size))
-    inliers = np.zeros(maxima.t.size, dtype=bool)
-    inliers[np.flatnonzero(strong)[inl]] = True
-    return LineModel(maxima.scan, ts, ss, shape, degree, inliers, rms, curve)
+        ss = curve(ts)
+        r = curve(t_in) - s[inl]
+        rms = float(np.sqrt((r * r).sum() / r.size))
+    return LineModel(maxima.scan, ts, ss, shape, degree, inliers, float(rms), curve)
 
 
 def image_angle_deg(uv: np.ndarray) -> float:

@@ -762,7 +762,8 @@ def eroded_convex_aoi(filled, half_widths, depth, y0, x0):  # pragma: no cover -
     """The AOI of a box and its depth: ((h, w) bool: the (h, w) uint8 0/1 fill of a convex polygon, eroded
     by a symmetric structuring element given as ``half_widths`` ((2r + 1,) int64: the half-width of its run
     of ones in each row, -1 for an empty row; ``cv2.erode`` with a zero border), and where the box's depth
-    is not 0; (h, w) a C-contiguous copy of the box's depth). The box is the (h, w) pixels of the (H, W) raw
+    is not 0; (h, w) a C-contiguous copy of the box's depth; the AOI's pixel count). The box is the (h, w)
+    pixels of the (H, W) raw
     ``depth`` from row y0, column x0 on.
 
     A convex fill is one run per row, so the erosion is one interval per row (no pass per kernel
@@ -812,6 +813,7 @@ def eroded_convex_aoi(filled, half_widths, depth, y0, x0):  # pragma: no cover -
                 right[y, x] = run
     out = np.zeros((h, w), dtype=np.bool_)
     box = np.empty((h, w), dtype=depth.dtype)
+    count = 0
     for y in range(h):
         src, dst = depth[y0 + y, x0:x0 + w], box[y]
         for x in range(w):
@@ -837,6 +839,7 @@ def eroded_convex_aoi(filled, half_widths, depth, y0, x0):  # pragma: no cover -
         if exact:
             for i in range(oseg.shape[0]):
                 oseg[i] = dseg[i] != 0
+                count += oseg[i]
             continue
         for i in range(oseg.shape[0]):
             x = lo + i
@@ -849,7 +852,8 @@ def eroded_convex_aoi(filled, half_widths, depth, y0, x0):  # pragma: no cover -
                         ok = False
                         break
             oseg[i] = ok
-    return out, box
+            count += ok
+    return out, box, count
 
 
 @numba.njit(**_JIT)
@@ -1245,6 +1249,119 @@ def run_around(ok, lo, hi):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
+def strong_maxima(value_m, t, s):  # pragma: no cover - compiled
+    """The maxima at least half as deep as their median (``fitting.fit_line``) of the (N,) float64 maxima
+    ``value_m`` (N >= 1) at (t, s): ((K,) t, (K,) s, (K,) int64 their indices)."""
+    floor = 0.5 * _median(value_m)
+    n = value_m.shape[0]
+    idx = np.empty(n, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        if value_m[i] >= floor:
+            idx[k] = i
+            k += 1
+    idx = idx[:k]
+    return t[idx], s[idx], idx
+
+
+@numba.njit(**_JIT)
+def fitted_curve(t, s, inl, strong_idx, n_maxima, thr, min_points, max_degree, curves, sigma_floor,
+                 min_sagitta):  # pragma: no cover - compiled
+    """``fitting.fit_line`` past RANSAC: ``curve_fits`` on the (K,) strong maxima (t, s) from RANSAC's
+    inlier mask ``inl``, then the chosen polynomial sampled on every integer scan index over its inliers'
+    span. ``strong_idx`` ((K,) int64) are the strong maxima's indices among all ``n_maxima``.
+
+    Returns (status: 0 fitted, 1 fewer than ``min_points`` agree with the line, 2 fewer than that are the
+    chosen polynomial's inliers; the points agreeing with the line (0 when it could not be refitted); the
+    inliers' count; degree, c, h, (degree + 1,) coef (``poly_solve``'s form); (K,) inlier mask; (M,) ts
+    the integer scan indices from the inliers' first to their last; (M,) the polynomial at ts; the rms of
+    its residuals at its inliers; (n_maxima,) bool: the inliers among all maxima). Past status 0 the
+    samples are empty."""
+    ok, got, degree, c, h, coef, inl = curve_fits(t, s, inl, thr, min_points, max_degree, curves,
+                                                  sigma_floor, min_sagitta)
+    if not ok:
+        got = 0
+    n_inl = inl.sum()
+    empty = np.empty(0)
+    inliers = np.zeros(n_maxima, dtype=np.bool_)
+    if got < min_points:
+        return 1, got, n_inl, degree, c, h, coef, inl, empty, empty, 0.0, inliers
+    if n_inl < min_points:
+        return 2, got, n_inl, degree, c, h, coef, inl, empty, empty, 0.0, inliers
+    t_in = t[inl]
+    ts = np.arange(np.ceil(t_in.min()), np.floor(t_in.max()) + 1.0)
+    ss = poly_eval(ts, c, h, coef)
+    r = poly_eval(t_in, c, h, coef) - s[inl]
+    rms = np.sqrt(numpy_sum(r * r) / r.shape[0])
+    for i in range(inl.shape[0]):
+        if inl[i]:
+            inliers[strong_idx[i]] = True
+    return 0, got, n_inl, degree, c, h, coef, inl, ts, ss, rms, inliers
+
+
+@numba.njit(**_JIT)
+def support_depths(value_m, inliers, window, percentile):  # pragma: no cover - compiled
+    """The median and the robust deepest value (``robust_max``; the median when fewer than ``window``) of
+    the (N,) float64 maxima ``value_m`` where the (N,) bool ``inliers`` (at least one)."""
+    v = value_m[inliers]
+    median = _median(v)
+    if v.shape[0] < window:
+        return median, median
+    return median, robust_max(v, window, percentile)
+
+
+@numba.njit(**_JIT)
+def ridge_span(d, s_pred, t, s, t0, s0, k, floor_m, deepest_m):  # pragma: no cover - compiled
+    """``fitting.extend_along``'s ridge: on every scan line of ``d`` ((n_t, n) float32, -1 = invalid; a
+    transposed view scans columns; ``t0`` / ``s0`` the box's first scan line / position, full-image) the
+    ridge within ``k`` of the (n_t,) float64 predicted positions ``s_pred`` (full-image; ``ridge_along``),
+    and the span of the curve's (M,) samples ``s`` at the consecutive scan lines ``t`` widened over the
+    lines next to it where the ridge counts (``run_around``). (widened; (M',) the widened span's scan
+    lines; the samples followed by the ridge's points on the lines added, (F,) t and (F,) s; when not
+    widened: t, t, s.)"""
+    n_t = d.shape[0]
+    si = np.empty(n_t, dtype=np.int64)
+    for i in range(n_t):
+        si[i] = np.int64(np.rint(s_pred[i])) - s0
+    s_meas, ok = ridge_along(d, si, k, floor_m, deepest_m)
+    m = t.shape[0]
+    lo, hi = np.int64(t[0] - t0), np.int64(t[m - 1] - t0)
+    new_lo, new_hi = run_around(ok, lo, hi)
+    if new_lo >= lo and new_hi <= hi:
+        return False, t, t, s
+    n_fit = m + (lo - new_lo) + (new_hi - hi)
+    t_fit = np.empty(n_fit)
+    s_fit = np.empty(n_fit)
+    t_fit[:m], s_fit[:m] = t, s
+    j = m
+    for lines in ((new_lo, lo), (hi + 1, new_hi + 1)):
+        for i in range(lines[0], lines[1]):
+            t_fit[j], s_fit[j] = np.float64(t0 + i), s_meas[i] + s0
+            j += 1
+    ts = np.empty(new_hi - new_lo + 1)
+    for i in range(new_lo, new_hi + 1):
+        ts[i - new_lo] = np.float64(t0 + i)
+    return True, ts, t_fit, s_fit
+
+
+@numba.njit(**_JIT)
+def extend_poly(d, t, s, c, h, coef, degree, t0, s0, k, floor_m, deepest_m):  # pragma: no cover - compiled
+    """``fitting.extend_along`` for a polynomial (c, h, coef) sampled at the (M,) consecutive integer scan
+    lines ``t`` (full-image) as ``s``: the ridge next to it followed (``ridge_span``) and, when that widens
+    the span, the polynomial of the same degree (at least 1) refitted through the samples and the ridge's
+    new points. (widened, c, h, coef, (M',) scan lines, (M',) the polynomial there)."""
+    n_t = d.shape[0]
+    t_all = np.empty(n_t)
+    for i in range(n_t):
+        t_all[i] = np.float64(t0 + i)
+    widened, ts, t_fit, s_fit = ridge_span(d, poly_eval(t_all, c, h, coef), t, s, t0, s0, k, floor_m, deepest_m)
+    if not widened:
+        return False, c, h, coef, t, s
+    c2, h2, coef2 = poly_solve(t_fit, s_fit, max(1, degree))
+    return True, c2, h2, coef2, ts, poly_eval(ts, c2, h2, coef2)
+
+
+@numba.njit(**_JIT)
 def plane_inliers(P, abc, thr_m):  # pragma: no cover - compiled
     """(M,) bool: the (3, M) camera-frame points (rows x, y, z, metres) within ``thr_m`` in depth of the
     plane ``1 / z = abc . (x / z, y / z, 1)``, to first order: |(x a + y b) w + c - w| < thr w^2, w = 1 / z."""
@@ -1603,6 +1720,69 @@ def line_on_face(defo, ui, vi, rays, R, origin, coef, steps, poly, inward, grow,
 
 
 @numba.njit(**_JIT)
+def line_output(t, s, rows, pinhole, rays_in, ppx, ppy, fx, fy, x0, y0, w, h, depth, scale, on_face, defo, R, origin,
+                coef, steps, poly, inward, grow, margin_m, above_m, max_gap, fallback_m, min_points, window,
+                percentile):  # pragma: no cover - compiled
+    """From the fitted line's (N,) samples ``s`` at the scan lines ``t`` (rows scanned: t = v; else t = u)
+    to the tracker's output, in one pass: the pixels, their box indices (x0, y0, w, h; ``box_indices``),
+    their rays (pinhole: (u - ppx) / fx, (v - ppy) / fy, 1; otherwise the (N, 3) ``rays_in``), with
+    ``on_face`` the line on the top face (``line_on_face`` with the (h, w) float32 map ``defo`` and the
+    surface R, origin, coef, steps, poly, inward, grow; kept: its longest run of ok points, [a, b)) and its
+    robust deepest value (``robust_max`` over ``window``, the median when fewer, 0 for none), then the
+    (h, w) raw ``depth`` (``scale`` m per unit) along the kept pixels (``depth_along``; without any, with
+    ``on_face`` the surface's depth along the rays) and the camera-frame points.
+
+    Returns (status: 0 done, 1 fewer than ``min_points`` points on the face, 2 no depth along the line
+    (not ``on_face``); the points kept (b - a); (M, 2) pixels; (M,) depth m; (M, 3) points on the line
+    at that depth; and with ``on_face`` (else empty): (M,) deformation along the line m, (M, 3) points on
+    the surface above the groove's bottom, (M,) bool on the top face, (M, 3) unit normals; the robust
+    deepest value)."""
+    n = t.shape[0]
+    uv = np.empty((n, 2))
+    for i in range(n):
+        if rows:
+            uv[i, 0], uv[i, 1] = s[i], t[i]
+        else:
+            uv[i, 0], uv[i, 1] = t[i], s[i]
+    ui, vi = box_indices(uv, x0, y0, w, h)
+    if pinhole:
+        rays = np.empty((n, 3))
+        for i in range(n):
+            rays[i, 0] = (uv[i, 0] - ppx) / fx
+            rays[i, 1] = (uv[i, 1] - ppy) / fy
+            rays[i, 2] = 1.0
+    else:
+        rays = rays_in
+    a, b = 0, n
+    d_line = np.empty(0)
+    pts = np.empty((0, 3))
+    ok = np.empty(0, dtype=np.bool_)
+    normals = np.empty((0, 3))
+    deepest = 0.0
+    if on_face:
+        _, d_line, pts, ok, a, b, normals = line_on_face(defo, ui, vi, rays, R, origin, coef, steps, poly, inward,
+                                                         grow, margin_m, above_m, max_gap, fallback_m)
+        if b - a < min_points:
+            return 1, b - a, uv[:0], d_line[:0], pts[:0], d_line[:0], pts[:0], ok[:0], normals[:0], 0.0
+        d_line, pts, ok, normals = d_line[a:b], pts[a:b], ok[a:b], normals[a:b]
+        if b - a >= window:
+            deepest = robust_max(d_line, window, percentile)
+        elif b - a > 0:
+            deepest = _median(d_line)
+    uv, ui, vi, rays = uv[a:b], ui[a:b], vi[a:b], rays[a:b]
+    z, seen = depth_along(depth, ui, vi, scale)
+    if not seen:
+        if not on_face:
+            return 2, b - a, uv, z, rays, d_line, pts, ok, normals, deepest
+        z = surface_intersect(rays, np.zeros(b - a), R, origin, coef, steps)[:, 2].copy()
+    cam = np.empty((b - a, 3))
+    for i in range(b - a):
+        for j in range(3):
+            cam[i, j] = rays[i, j] * z[i]
+    return 0, b - a, uv, z, cam, d_line, pts, ok, normals, deepest
+
+
+@numba.njit(**_JIT)
 def robust_max(v, window, percentile):  # pragma: no cover - compiled
     """The ``percentile`` (linear interpolation between order statistics, numpy's default) of the running
     median over ``window`` (odd) neighbouring values of the (N,) float64 ``v`` (N >= window, finite)."""
@@ -1770,5 +1950,18 @@ def warm_up() -> float:
     for curves in (False, True):
         curve_fits(tt, tt, np.ones(4, np.bool_), 1.0, 3, 3, curves, 0.5, 2.0)
     run_around(np.ones(4, np.bool_), 1, 2)
+    ts, ss, idx = strong_maxima(tt, tt, tt)
+    for curves in (False, True):
+        fitted_curve(ts, ss, np.ones(ts.shape[0], np.bool_), idx, 4, 1.0, 3, 3, curves, 0.5, 2.0)
+    support_depths(tt, np.ones(4, np.bool_), 5, 95.0)
+    for dd in (d, d.T):
+        ridge_span(dd, tt, tt[1:3], tt[1:3], 0, 0, 2, 0.001, 0.01)
+        extend_poly(dd, tt[1:3], tt[1:3], 0.0, 1.0, coef, 1, 0, 0, 2, 0.001, 0.01)
+    # The tracker's output, pinhole or not, on the top face or not (paper mode).
+    for pinhole in (True, False):
+        for on_face in (False, True):
+            line_output(tt, tt, True, pinhole, np.ones((4, 3)), 0.0, 0.0, 1.0, 1.0, 0, 0, 4, 4, frame_depth, 1e-3,
+                        on_face, d, R, o, c, 1, np.eye(3, 2), inward_normals(np.eye(3, 2)), 0.0, 0.0, 0.0045, 15,
+                        0.0, 3, 5, 95.0)
     _warm = True
     return time.perf_counter() - t0

@@ -127,7 +127,11 @@ def _paper(det: Detection, cfg: TrackerConfig) -> tuple[LineModel | None, np.nda
 MAX_PERCENTILE = 95.0
 
 
-def robust_max(values_m: np.ndarray, window: int = 5) -> float:
+#: ``robust_max``'s window (points along the line).
+ROBUST_WINDOW = 5
+
+
+def robust_max(values_m: np.ndarray, window: int = ROBUST_WINDOW) -> float:
     """The deepest deformation along the line, robustly: the ``MAX_PERCENTILE`` percentile of its running
     median over ``window`` (odd) neighbouring points. A few scan lines that see past the object (through the
     groove's open end, say) or flying pixels cannot set it; a run of them shorter than the window, or
@@ -144,20 +148,11 @@ def robust_max(values_m: np.ndarray, window: int = 5) -> float:
 MAX_DEPTH_GAP_PX = 15
 
 
-def _line_on_face(surface: Surface, defo: np.ndarray, ui: np.ndarray, vi: np.ndarray, rays: np.ndarray,
-                  cfg: TrackerConfig, fallback_m: float) -> tuple[np.ndarray, ...]:
-    """The line on the object's top face (``kernels.line_on_face``), for the line's (N,) box pixels (ui, vi)
-    seen along (N, 3) rays (z = 1): (d_raw (N,) the deformation map there, -1 = no depth; d_line (N,) with
-    those filled along the line (``fallback_m`` when none has depth); (N, 3) points on the surface straight
-    above the groove's bottom, camera frame, metres; (N,) bool ok: inside the outline by
-    ``tracker.edge_margin_m`` and seen (not more than 3 x surface_inlier_m above the surface, no longer run
-    without depth than ``MAX_DEPTH_GAP_PX``); a, b: [a, b) the longest run of ok points; (N, 3) the unit
-    surface normals at the points)."""
-    return kernels.line_on_face(defo, ui, vi, rays, surface.R_camera_surface, surface.origin_camera_m,
-                                surface.coef, surface.newton_steps, surface.outline_pq_m,
-                                surface._inward_normals(), float(surface.outline_grow_m),
-                                float(cfg.edge_margin_m), 3.0 * cfg.surface_inlier_m, MAX_DEPTH_GAP_PX,
-                                float(fallback_m))
+#: ``kernels.line_output``'s arguments where they are not used: the rays of a pinhole camera (computed
+#: in the kernel), and the top face's in ``paper`` mode (the deformation map and the surface).
+_NO_RAYS = np.zeros((0, 3))
+_NO_FACE = (np.zeros((1, 1), np.float32), np.eye(3), np.zeros(3), np.zeros(6), 0, np.zeros((3, 2)),
+            np.zeros((3, 2)), 0.0)
 
 
 def _done(res: TrackResult, clock: _Clock, reason: str = "") -> TrackResult:
@@ -195,9 +190,8 @@ def _surface_line(det: Detection, frame: RGBDFrame, tcfg: TrackerConfig, rng: np
             return (f"no deformation reaches min_deformation_m {tcfg.min_deformation_m * 1e3:.1f} mm "
                     f"({maxima.t.size} scan lines reach half of it)")
         return fitted
-    support = maxima.value_m[fitted.inliers]
-    median_def = median_of(support)
-    res.max_deformation_m = robust_max(support)
+    median_def, res.max_deformation_m = kernels.support_depths(kernels.float_vector(maxima.value_m), fitted.inliers,
+                                                               ROBUST_WINDOW, MAX_PERCENTILE)
     if median_def < tcfg.min_deformation_m:
         # Named apart from max_deformation_m (the robust deepest figure the result reports): the decision
         # is made on the median along the line.
@@ -266,31 +260,38 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
 
     if smoother is not None:
         model = smoother.update(model)
-    uv = model.uv()
     x0, y0, w, h = det.bbox_px
-    ui, vi = kernels.box_indices(uv, x0, y0, w, h)
-    rays = pixel_rays(intr, uv)
-    if plane is not None and defo is not None:
-        _, d_line, surface_pts, ok, a, b, normals = _line_on_face(plane, defo, ui, vi, rays, tcfg, median_def)
-        if b - a < tcfg.min_line_points:
-            return _done(res, clock, f"the deformation's line has only {b - a} points on the object's top face "
-                                     f"(seen, and edge_margin_m {tcfg.edge_margin_m * 1e3:.1f} mm inside its edge)")
-        uv, ui, vi, rays = uv[a:b], ui[a:b], vi[a:b], rays[a:b]
-        res.deformation_m = d_line[a:b]
+    # Pixels, rays, the line on the top face, its depth and camera points in one compiled call (a lens
+    # with distortion has its rays computed here).
+    pinhole = not intr.has_distortion
+    rays_in = _NO_RAYS if pinhole else pixel_rays(intr, model.uv())
+    on_face = plane is not None and defo is not None
+    if on_face:
+        face = (defo, plane.R_camera_surface, plane.origin_camera_m, plane.coef, plane.newton_steps,
+                plane.outline_pq_m, plane._inward_normals(), float(plane.outline_grow_m))
+    else:
+        face = _NO_FACE
+    status, kept, uv, z_line, line_camera_m, d_line, surface_pts, ok, normals, deepest = kernels.line_output(
+        kernels.float_vector(model.t), kernels.float_vector(model.s), model.scan == "rows", pinhole, rays_in,
+        float(intr.ppx), float(intr.ppy), float(intr.fx), float(intr.fy), x0, y0, w, h, det.depth,
+        float(frame.depth_scale_m), on_face, *face, float(tcfg.edge_margin_m), 3.0 * tcfg.surface_inlier_m,
+        MAX_DEPTH_GAP_PX, float(median_def), int(tcfg.min_line_points), ROBUST_WINDOW, MAX_PERCENTILE)
+    if status == 1:
+        return _done(res, clock, f"the deformation's line has only {kept} points on the object's top face "
+                                 f"(seen, and edge_margin_m {tcfg.edge_margin_m * 1e3:.1f} mm inside its edge)")
+    if status == 2:
+        return _done(res, clock, "no valid depth along the line")
+    if on_face:
         # The figure of the line the tool follows: what lies on the top face, where it is seen.
-        res.max_deformation_m = robust_max(res.deformation_m)
-        res.surface_camera_m = surface_pts[a:b]
-        res.on_top_face = ok[a:b]
+        res.deformation_m = d_line
+        res.max_deformation_m = deepest
+        res.surface_camera_m = surface_pts
+        res.on_top_face = ok
         res.top_face = TopFace(plane, tcfg.edge_margin_m)
-        res.normal_camera = normals[a:b]
-    z_line, seen = kernels.depth_along(det.depth, ui, vi, float(frame.depth_scale_m))
-    if not seen:
-        if plane is None:
-            return _done(res, clock, "no valid depth along the line")
-        z_line = plane.intersect(rays)[:, 2]
+        res.normal_camera = normals
     res.line_px = uv
     res.depth_m = z_line
-    res.line_camera_m = rays * z_line[:, None]
+    res.line_camera_m = line_camera_m
     res.shape = model.shape
     res.angle_deg = image_angle_deg(uv) if uv.shape[0] >= 2 else 0.0
     res.confidence = min(1.0, max(0.0, float(confidence)))

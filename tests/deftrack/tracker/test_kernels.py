@@ -286,8 +286,8 @@ def test_eroded_convex_aoi_equals_opencv_erode(erode_px) -> None:
         y0, x0 = int(rng.integers(0, 4)), int(rng.integers(0, 4))
         frame_depth = np.zeros((h + 6, w + 6), np.uint16)
         frame_depth[y0:y0 + h, x0:x0 + w] = depth
-        got, box = kernels.eroded_convex_aoi(filled, _half_widths(2 * erode_px + 1), frame_depth, y0, x0)
-        assert np.array_equal(got, want)
+        got, box, count = kernels.eroded_convex_aoi(filled, _half_widths(2 * erode_px + 1), frame_depth, y0, x0)
+        assert np.array_equal(got, want) and count == int(np.count_nonzero(want))
         assert np.array_equal(box, depth) and box.flags.c_contiguous
 
 
@@ -789,3 +789,118 @@ def test_curve_fits_equal_the_numpy_reference(bend) -> None:
     one = np.zeros(t.size, dtype=bool)
     one[0] = True
     assert not kernels.curve_fits(t, s, one, 2.0, 10, 3, True, 0.5, 2.0)[0]
+
+
+def test_fitted_curve_and_extend_poly_equal_their_steps() -> None:
+    """``fitted_curve`` is ``curve_fits`` and the chosen polynomial's samples, rms and inliers among all
+    maxima as numpy computed them from it; ``strong_maxima`` the maxima at least half as deep as their
+    median; ``extend_poly`` the ridge, its span and the refit through them as ``ridge_along``,
+    ``run_around`` and ``poly_solve`` give them, on a map with a groove that runs on past the samples."""
+    from deftrack.tracker.fitting import Poly
+
+    rng = np.random.default_rng(41)
+    for trial in range(20):
+        n = 150
+        t = np.sort(rng.choice(np.arange(100.0, 520.0), n, replace=False))
+        s = 300.0 + 0.3 * t + 2e-4 * (trial % 3) * (t - 300.0) ** 2 + rng.normal(0.0, 0.4, n)
+        s[::7] += rng.uniform(-30.0, 30.0, s[::7].size)
+        value = rng.uniform(0.001, 0.01, n)
+        ts_, ss_, idx = kernels.strong_maxima(value, t, s)
+        strong = value >= 0.5 * float(np.median(value))
+        assert np.array_equal(idx, np.flatnonzero(strong)) and np.array_equal(ts_, t[strong])
+        assert np.array_equal(ss_, s[strong])
+        inl = np.abs(ss_ - 300.0 - 0.3 * ts_) < 6.0
+        min_points = 10 if trial % 4 else 500
+        ok, got, degree, c, h, coef, want_inl = kernels.curve_fits(ts_, ss_, inl, 2.0, min_points, 3, True, 0.5, 2.0)
+        status, got2, n_inl, degree2, c2, h2, coef2, inl2, ts, ss, rms, inliers = kernels.fitted_curve(
+            ts_, ss_, inl, idx, n, 2.0, min_points, 3, True, 0.5, 2.0)
+        assert (got2, degree2, c2, h2, n_inl) == (got if ok else 0, degree, c, h, int(want_inl.sum()))
+        assert np.array_equal(coef2, coef) and np.array_equal(inl2, want_inl)
+        if got < min_points:
+            assert status == 1 and ts.size == 0
+            continue
+        assert status == 0
+        poly = Poly.of(c, h, coef, degree)
+        t_in = ts_[want_inl]
+        want_ts = np.arange(np.ceil(t_in.min()), np.floor(t_in.max()) + 1.0)
+        r = poly(t_in) - ss_[want_inl]
+        assert np.array_equal(ts, want_ts) and np.array_equal(ss, poly(want_ts))
+        assert rms == float(np.sqrt((r * r).sum() / r.size))
+        want_all = np.zeros(n, dtype=bool)
+        want_all[idx[want_inl]] = True
+        assert np.array_equal(inliers, want_all)
+        # A groove along the curve, 60 px longer than the samples either side, in a map that starts at (x0, y0).
+        x0, y0 = 40, 80
+        hh, ww = int(want_ts[-1]) + 100 - y0, 600
+        defo = np.full((hh, ww), 0.0005, np.float32)
+        lines = np.arange(y0, y0 + hh)
+        on = (lines >= want_ts[0] - 60) & (lines <= want_ts[-1] + 60)
+        cols = np.rint(poly(lines.astype(float))).astype(int) - x0
+        for i in np.flatnonzero(on & (cols >= 3) & (cols < ww - 3)):
+            defo[i, cols[i] - 3:cols[i] + 4] = np.float32([0.002, 0.005, 0.008, 0.009, 0.008, 0.005, 0.002])
+        widened, c3, h3, coef3, ts3, ss3 = kernels.extend_poly(defo, ts, ss, c, h, coef, degree, y0, x0, 4, 0.001,
+                                                               0.009)
+        si = np.rint(poly(lines.astype(float))).astype(np.int64) - x0
+        s_meas, ok_lines = kernels.ridge_along(defo, si, 4, 0.001, 0.009)
+        s_meas += x0
+        lo, hi = int(ts[0] - y0), int(ts[-1] - y0)
+        new_lo, new_hi = kernels.run_around(ok_lines, lo, hi)
+        assert widened == (new_lo < lo or new_hi > hi) and widened
+        t_fit = np.concatenate((ts, lines[new_lo:lo], lines[hi + 1:new_hi + 1]))
+        s_fit = np.concatenate((ss, s_meas[new_lo:lo], s_meas[hi + 1:new_hi + 1]))
+        refit = Poly(t_fit, s_fit, max(1, degree))
+        assert (c3, h3) == (refit.c, refit.h) and np.array_equal(coef3, refit.coef)
+        assert np.array_equal(ts3, lines[new_lo:new_hi + 1]) and np.array_equal(ss3, refit(ts3))
+
+
+def test_line_output_equals_its_steps() -> None:
+    """``line_output`` is the pixels, box indices, pinhole rays, line on the face, robust deepest value,
+    depth along the kept pixels and camera points as the separate steps give them, on a tracked frame:
+    on the face (surface mode) and not (paper mode), with rays passed in and computed."""
+    from deftrack.core.camera_model import pixel_rays
+    from deftrack.tracker.tracker import MAX_DEPTH_GAP_PX, MAX_PERCENTILE, ROBUST_WINDOW, robust_max
+
+    frame = render(SceneSpec(width=848, height=480, groove_angle_deg=25.0, hole_fraction=0.03, seed=5)).frame
+    det = detect_object(frame.color_rgb, frame.depth, DetectionConfig())
+    cfg = TrackerConfig()
+    rng = np.random.default_rng(0)
+    surface, xn, yn = _fit_surface(det, frame, cfg, rng)
+    defo = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
+    x0, y0, w, h = det.bbox_px
+    intr = frame.intrinsics
+    t = np.arange(y0 + 5.0, y0 + h - 5.0)
+    s = x0 + w / 2 + 0.3 * (t - t.mean()) + rng.normal(0.0, 0.3, t.size)
+    uv = np.column_stack([s, t])
+    ui, vi = kernels.box_indices(uv, x0, y0, w, h)
+    rays = pixel_rays(intr, uv)
+    face = (defo, surface.R_camera_surface, surface.origin_camera_m, surface.coef, surface.newton_steps,
+            surface.outline_pq_m, surface._inward_normals(), float(surface.outline_grow_m))
+    args = (float(cfg.edge_margin_m), 3.0 * cfg.surface_inlier_m, MAX_DEPTH_GAP_PX, 0.004, 3, ROBUST_WINDOW,
+            MAX_PERCENTILE)
+    _, d_line, pts, ok, a, b, normals = kernels.line_on_face(defo, ui, vi, rays, *face[1:], *args[:4])
+    assert b - a >= 3
+    z, seen = kernels.depth_along(det.depth, ui[a:b], vi[a:b], float(frame.depth_scale_m))
+    assert seen
+    for pinhole in (True, False):
+        rays_in = np.zeros((0, 3)) if pinhole else rays
+        for on_face in (True, False):
+            got = kernels.line_output(t, s, True, pinhole, rays_in, float(intr.ppx), float(intr.ppy), float(intr.fx),
+                                      float(intr.fy), x0, y0, w, h, det.depth, float(frame.depth_scale_m), on_face,
+                                      *face, *args)
+            status, kept, uv_k, z_k, cam_k, d_k, pts_k, ok_k, n_k, deepest = got
+            lo, hi = (a, b) if on_face else (0, t.size)
+            z_want = z if on_face else kernels.depth_along(det.depth, ui, vi, float(frame.depth_scale_m))[0]
+            assert status == 0 and kept == hi - lo
+            assert np.array_equal(uv_k, uv[lo:hi]) and np.array_equal(z_k, z_want)
+            assert np.array_equal(cam_k, rays[lo:hi] * z_want[:, None])
+            if on_face:
+                assert np.array_equal(d_k, d_line[a:b]) and np.array_equal(pts_k, pts[a:b])
+                assert np.array_equal(ok_k, ok[a:b]) and np.array_equal(n_k, normals[a:b])
+                assert deepest == robust_max(d_line[a:b])
+            else:
+                assert d_k.size == 0 and deepest == 0.0
+    # A line with no point on the face is refused, naming how many points it kept.
+    far = kernels.line_output(t, s + 5 * w, True, True, np.zeros((0, 3)), float(intr.ppx), float(intr.ppy),
+                              float(intr.fx), float(intr.fy), x0, y0, w, h, det.depth, float(frame.depth_scale_m),
+                              True, *face, *args)
+    assert far[0] == 1 and far[1] < 3
