@@ -103,7 +103,8 @@ def extend_along(model: LineModel, defo: np.ndarray, origin_px: tuple[int, int],
     t0, s0 = (y0, x0) if model.scan == "rows" else (x0, y0)
     t, s = kernels.float_vector(model.t), kernels.float_vector(model.s)
     if isinstance(model.curve, Poly):
-        # Ridge, span and refit in one compiled call.
+        # Ridge, span and refit in one compiled call: numpy's per-call overhead on these few hundred points
+        # cost more than the work.
         p = model.curve
         widened, c, h, coef, ts, ss = kernels.extend_poly(d, t, s, p.c, p.h, p.coef, int(model.degree), int(t0),
                                                           int(s0), int(half_window_px), float(floor_m),
@@ -269,6 +270,8 @@ def fit_line(maxima: ScanMaxima, cfg: TrackerConfig, rng: np.random.Generator) -
     curve: Callable[[np.ndarray], np.ndarray] = Poly.of(c, h, coef, degree)
     shape = "line" if degree == 1 else "curve"
     if cfg.curve == "spline" and degree > 1 and n_inl > 5:
+        # The spline replaces the polynomial's samples and rms that the kernel computed (a few microseconds;
+        # the spline's fit costs milliseconds).
         t_in = t[inl]
         spline = make_smoothing_spline(t_in, s[inl])
         t_lo, t_hi = float(t_in.min()), float(t_in.max())

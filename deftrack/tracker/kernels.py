@@ -763,8 +763,7 @@ def eroded_convex_aoi(filled, half_widths, depth, y0, x0):  # pragma: no cover -
     by a symmetric structuring element given as ``half_widths`` ((2r + 1,) int64: the half-width of its run
     of ones in each row, -1 for an empty row; ``cv2.erode`` with a zero border), and where the box's depth
     is not 0; (h, w) a C-contiguous copy of the box's depth; the AOI's pixel count). The box is the (h, w)
-    pixels of the (H, W) raw
-    ``depth`` from row y0, column x0 on.
+    pixels of the (H, W) raw ``depth`` from row y0, column x0 on.
 
     A convex fill is one run per row, so the erosion is one interval per row (no pass per kernel
     element); a row with a gap (a fill clipped at the border can have one) is checked pixel by pixel
@@ -1301,13 +1300,10 @@ def fitted_curve(t, s, inl, strong_idx, n_maxima, thr, min_points, max_degree, c
 
 @numba.njit(**_JIT)
 def support_depths(value_m, inliers, window, percentile):  # pragma: no cover - compiled
-    """The median and the robust deepest value (``robust_max``; the median when fewer than ``window``) of
-    the (N,) float64 maxima ``value_m`` where the (N,) bool ``inliers`` (at least one)."""
+    """The median and the robust deepest value (``robust_deepest``) of the (N,) float64 maxima ``value_m``
+    (metres) where the (N,) bool ``inliers`` (at least one)."""
     v = value_m[inliers]
-    median = _median(v)
-    if v.shape[0] < window:
-        return median, median
-    return median, robust_max(v, window, percentile)
+    return _median(v), robust_deepest(v, window, percentile)
 
 
 @numba.njit(**_JIT)
@@ -1730,13 +1726,16 @@ def line_output(t, s, rows, pinhole, rays_in, ppx, ppy, fx, fy, x0, y0, w, h, de
     surface R, origin, coef, steps, poly, inward, grow; kept: its longest run of ok points, [a, b)) and its
     robust deepest value (``robust_max`` over ``window``, the median when fewer, 0 for none), then the
     (h, w) raw ``depth`` (``scale`` m per unit) along the kept pixels (``depth_along``; without any, with
-    ``on_face`` the surface's depth along the rays) and the camera-frame points.
+    ``on_face`` the surface's depth along the rays) and the camera-frame points. The rays are
+    ``camera_model.normalised_from_pixels``'s arithmetic for a pinhole camera.
 
     Returns (status: 0 done, 1 fewer than ``min_points`` points on the face, 2 no depth along the line
-    (not ``on_face``); the points kept (b - a); (M, 2) pixels; (M,) depth m; (M, 3) points on the line
-    at that depth; and with ``on_face`` (else empty): (M,) deformation along the line m, (M, 3) points on
-    the surface above the groove's bottom, (M,) bool on the top face, (M, 3) unit normals; the robust
-    deepest value)."""
+    (not ``on_face``); the points kept (b - a); (M, 2) pixels (u, v); (M,) their depth, metres; (M, 3)
+    camera-frame points on the line at that depth, metres; and with ``on_face`` (else empty): (M,)
+    deformation along the line, metres, (M, 3) camera-frame points on the surface above the groove's
+    bottom, metres, (M,) bool on the top face, (M, 3) unit normals, camera frame; the robust deepest
+    deformation, metres (0 without ``on_face``)). Past status 0 only the count is defined: status 1
+    returns empty arrays, status 2 the kept pixels with the rays (z = 1) in place of the points."""
     n = t.shape[0]
     uv = np.empty((n, 2))
     for i in range(n):
@@ -1765,10 +1764,7 @@ def line_output(t, s, rows, pinhole, rays_in, ppx, ppy, fx, fy, x0, y0, w, h, de
         if b - a < min_points:
             return 1, b - a, uv[:0], d_line[:0], pts[:0], d_line[:0], pts[:0], ok[:0], normals[:0], 0.0
         d_line, pts, ok, normals = d_line[a:b], pts[a:b], ok[a:b], normals[a:b]
-        if b - a >= window:
-            deepest = robust_max(d_line, window, percentile)
-        elif b - a > 0:
-            deepest = _median(d_line)
+        deepest = robust_deepest(d_line, window, percentile)
     uv, ui, vi, rays = uv[a:b], ui[a:b], vi[a:b], rays[a:b]
     z, seen = depth_along(depth, ui, vi, scale)
     if not seen:
@@ -1826,6 +1822,16 @@ def robust_max(v, window, percentile):  # pragma: no cover - compiled
         for i in range(lo + 2, n):
             above = min(above, part[i])
     return below + (pos - lo) * (above - below)
+
+
+@numba.njit(**_JIT)
+def robust_deepest(v, window, percentile):  # pragma: no cover - compiled
+    """The deepest of the (N,) float64 values along a line, robustly: ``robust_max`` over ``window``
+    neighbours; the median when there are fewer than ``window``, 0 for none."""
+    n = v.shape[0]
+    if n >= window:
+        return robust_max(v, window, percentile)
+    return _median(v) if n > 0 else 0.0
 
 
 @numba.njit(**_JIT)
@@ -1954,6 +1960,7 @@ def warm_up() -> float:
     for curves in (False, True):
         fitted_curve(ts, ss, np.ones(ts.shape[0], np.bool_), idx, 4, 1.0, 3, 3, curves, 0.5, 2.0)
     support_depths(tt, np.ones(4, np.bool_), 5, 95.0)
+    robust_deepest(tt, 5, 95.0)
     for dd in (d, d.T):
         ridge_span(dd, tt, tt[1:3], tt[1:3], 0, 0, 2, 0.001, 0.01)
         extend_poly(dd, tt[1:3], tt[1:3], 0.0, 1.0, coef, 1, 0, 0, 2, 0.001, 0.01)

@@ -135,11 +135,9 @@ def robust_max(values_m: np.ndarray, window: int = ROBUST_WINDOW) -> float:
     """The deepest deformation along the line, robustly: the ``MAX_PERCENTILE`` percentile of its running
     median over ``window`` (odd) neighbouring points. A few scan lines that see past the object (through the
     groove's open end, say) or flying pixels cannot set it; a run of them shorter than the window, or
-    covering less than 5 % of the line, neither. One compiled call (``kernels.robust_max``)."""
-    v = kernels.float_vector(values_m)
-    if v.size < window:
-        return median_of(v) if v.size else 0.0
-    return float(kernels.robust_max(v, int(window), MAX_PERCENTILE))
+    covering less than 5 % of the line, neither; fewer points than the window give their median, none 0.
+    (``kernels.robust_deepest``, which the tracker's kernels call.)"""
+    return float(kernels.robust_deepest(kernels.float_vector(values_m), int(window), MAX_PERCENTILE))
 
 
 #: Along the line, a run of pixels without depth this long (pixels) or shorter is bridged (a hole in the
@@ -261,8 +259,9 @@ def _run(frame: RGBDFrame, dcfg: DetectionConfig, tcfg: TrackerConfig,
     if smoother is not None:
         model = smoother.update(model)
     x0, y0, w, h = det.bbox_px
-    # Pixels, rays, the line on the top face, its depth and camera points in one compiled call (a lens
-    # with distortion has its rays computed here).
+    # Pixels, rays, the line on the top face, its depth and camera points in one compiled call: as a dozen
+    # numpy calls on a few hundred points their per-call overhead was most of the stage. A lens with
+    # distortion has its rays computed here.
     pinhole = not intr.has_distortion
     rays_in = _NO_RAYS if pinhole else pixel_rays(intr, model.uv())
     on_face = plane is not None and defo is not None

@@ -799,6 +799,7 @@ def test_fitted_curve_and_extend_poly_equal_their_steps() -> None:
     from deftrack.tracker.fitting import Poly
 
     rng = np.random.default_rng(41)
+    statuses = set()
     for trial in range(20):
         n = 150
         t = np.sort(rng.choice(np.arange(100.0, 520.0), n, replace=False))
@@ -816,6 +817,13 @@ def test_fitted_curve_and_extend_poly_equal_their_steps() -> None:
             ts_, ss_, inl, idx, n, 2.0, min_points, 3, True, 0.5, 2.0)
         assert (got2, degree2, c2, h2, n_inl) == (got if ok else 0, degree, c, h, int(want_inl.sum()))
         assert np.array_equal(coef2, coef) and np.array_equal(inl2, want_inl)
+        # With as many points needed as agree with the line: refused (2) exactly when the chosen polynomial
+        # keeps fewer inliers.
+        if ok and got >= 3:
+            status_at = kernels.fitted_curve(ts_, ss_, inl, idx, n, 2.0, int(got), 3, True, 0.5, 2.0)[0]
+            chosen = kernels.curve_fits(ts_, ss_, inl, 2.0, int(got), 3, True, 0.5, 2.0)[6]
+            statuses.add(status_at)
+            assert status_at == (2 if chosen.sum() < got else 0)
         if got < min_points:
             assert status == 1 and ts.size == 0
             continue
@@ -840,6 +848,11 @@ def test_fitted_curve_and_extend_poly_equal_their_steps() -> None:
             defo[i, cols[i] - 3:cols[i] + 4] = np.float32([0.002, 0.005, 0.008, 0.009, 0.008, 0.005, 0.002])
         widened, c3, h3, coef3, ts3, ss3 = kernels.extend_poly(defo, ts, ss, c, h, coef, degree, y0, x0, 4, 0.001,
                                                                0.009)
+        # The same map as a transposed view (how a column scan passes it): the same result.
+        as_view = kernels.extend_poly(np.ascontiguousarray(defo.T).T, ts, ss, c, h, coef, degree, y0, x0, 4, 0.001,
+                                      0.009)
+        assert as_view[:3] == (widened, c3, h3)
+        assert all(np.array_equal(x, y) for x, y in zip(as_view[3:], (coef3, ts3, ss3), strict=True))
         si = np.rint(poly(lines.astype(float))).astype(np.int64) - x0
         s_meas, ok_lines = kernels.ridge_along(defo, si, 4, 0.001, 0.009)
         s_meas += x0
@@ -851,14 +864,17 @@ def test_fitted_curve_and_extend_poly_equal_their_steps() -> None:
         refit = Poly(t_fit, s_fit, max(1, degree))
         assert (c3, h3) == (refit.c, refit.h) and np.array_equal(coef3, refit.coef)
         assert np.array_equal(ts3, lines[new_lo:new_hi + 1]) and np.array_equal(ss3, refit(ts3))
+    assert statuses == {0, 2}   # both outcomes of the inliers' count were met
 
 
 def test_line_output_equals_its_steps() -> None:
-    """``line_output`` is the pixels, box indices, pinhole rays, line on the face, robust deepest value,
-    depth along the kept pixels and camera points as the separate steps give them, on a tracked frame:
-    on the face (surface mode) and not (paper mode), with rays passed in and computed."""
+    """``line_output`` is the pixels, box indices, rays, line on the face, robust deepest value, depth along
+    the kept pixels and camera points as the separate steps give them, on a tracked frame: on the face
+    (surface mode) and not (paper mode, with the tracker's stand-in face arguments), rows and columns
+    scanned, pinhole rays computed in the kernel and a lens's rays passed in; without depth along the line
+    the surface's depth on the face and a refusal off it; a line off the face refused."""
     from deftrack.core.camera_model import pixel_rays
-    from deftrack.tracker.tracker import MAX_DEPTH_GAP_PX, MAX_PERCENTILE, ROBUST_WINDOW, robust_max
+    from deftrack.tracker.tracker import _NO_FACE, MAX_DEPTH_GAP_PX, MAX_PERCENTILE, ROBUST_WINDOW, robust_max
 
     frame = render(SceneSpec(width=848, height=480, groove_angle_deg=25.0, hole_fraction=0.03, seed=5)).frame
     det = detect_object(frame.color_rgb, frame.depth, DetectionConfig())
@@ -868,39 +884,71 @@ def test_line_output_equals_its_steps() -> None:
     defo = deformation_map(det.depth, det.aoi_mask, xn, yn, surface, frame.depth_scale_m)
     x0, y0, w, h = det.bbox_px
     intr = frame.intrinsics
-    t = np.arange(y0 + 5.0, y0 + h - 5.0)
-    s = x0 + w / 2 + 0.3 * (t - t.mean()) + rng.normal(0.0, 0.3, t.size)
-    uv = np.column_stack([s, t])
-    ui, vi = kernels.box_indices(uv, x0, y0, w, h)
-    rays = pixel_rays(intr, uv)
+    scale = float(frame.depth_scale_m)
+    cam = (float(intr.ppx), float(intr.ppy), float(intr.fx), float(intr.fy), x0, y0, w, h)
     face = (defo, surface.R_camera_surface, surface.origin_camera_m, surface.coef, surface.newton_steps,
             surface.outline_pq_m, surface._inward_normals(), float(surface.outline_grow_m))
     args = (float(cfg.edge_margin_m), 3.0 * cfg.surface_inlier_m, MAX_DEPTH_GAP_PX, 0.004, 3, ROBUST_WINDOW,
             MAX_PERCENTILE)
-    _, d_line, pts, ok, a, b, normals = kernels.line_on_face(defo, ui, vi, rays, *face[1:], *args[:4])
-    assert b - a >= 3
-    z, seen = kernels.depth_along(det.depth, ui[a:b], vi[a:b], float(frame.depth_scale_m))
-    assert seen
-    for pinhole in (True, False):
-        rays_in = np.zeros((0, 3)) if pinhole else rays
-        for on_face in (True, False):
-            got = kernels.line_output(t, s, True, pinhole, rays_in, float(intr.ppx), float(intr.ppy), float(intr.fx),
-                                      float(intr.fy), x0, y0, w, h, det.depth, float(frame.depth_scale_m), on_face,
-                                      *face, *args)
-            status, kept, uv_k, z_k, cam_k, d_k, pts_k, ok_k, n_k, deepest = got
-            lo, hi = (a, b) if on_face else (0, t.size)
-            z_want = z if on_face else kernels.depth_along(det.depth, ui, vi, float(frame.depth_scale_m))[0]
-            assert status == 0 and kept == hi - lo
-            assert np.array_equal(uv_k, uv[lo:hi]) and np.array_equal(z_k, z_want)
-            assert np.array_equal(cam_k, rays[lo:hi] * z_want[:, None])
-            if on_face:
-                assert np.array_equal(d_k, d_line[a:b]) and np.array_equal(pts_k, pts[a:b])
-                assert np.array_equal(ok_k, ok[a:b]) and np.array_equal(n_k, normals[a:b])
-                assert deepest == robust_max(d_line[a:b])
-            else:
-                assert d_k.size == 0 and deepest == 0.0
-    # A line with no point on the face is refused, naming how many points it kept.
-    far = kernels.line_output(t, s + 5 * w, True, True, np.zeros((0, 3)), float(intr.ppx), float(intr.ppy),
-                              float(intr.fx), float(intr.fy), x0, y0, w, h, det.depth, float(frame.depth_scale_m),
-                              True, *face, *args)
-    assert far[0] == 1 and far[1] < 3
+    no_depth = np.zeros_like(det.depth)
+    for rows in (True, False):
+        if rows:
+            t = np.arange(y0 + 5.0, y0 + h - 5.0)
+            s = x0 + w / 2 + 0.3 * (t - t.mean()) + rng.normal(0.0, 0.3, t.size)
+            uv = np.column_stack([s, t])
+        else:
+            t = np.arange(x0 + 5.0, x0 + w - 5.0)
+            s = y0 + h / 2 + 0.2 * (t - t.mean()) + rng.normal(0.0, 0.3, t.size)
+            uv = np.column_stack([t, s])
+        ui, vi = kernels.box_indices(uv, x0, y0, w, h)
+        pinhole_rays = pixel_rays(intr, uv)
+        # A lens's rays: not the pinhole's, so that a kernel computing its own would be seen.
+        lens_rays = pinhole_rays * np.array([1.01, 0.99, 1.0]) + np.array([2e-3, -1e-3, 0.0])
+        for pinhole, rays in ((True, pinhole_rays), (False, lens_rays)):
+            rays_in = np.zeros((0, 3)) if pinhole else lens_rays
+            _, d_line, pts, ok, a, b, normals = kernels.line_on_face(defo, ui, vi, rays, *face[1:], *args[:4])
+            assert b - a >= 3
+            for on_face in (True, False):
+                lo, hi = (a, b) if on_face else (0, t.size)
+                got = kernels.line_output(t, s, rows, pinhole, rays_in, *cam, det.depth, scale, on_face,
+                                          *(face if on_face else _NO_FACE), *args)
+                status, kept, uv_k, z_k, cam_k, d_k, pts_k, ok_k, n_k, deepest = got
+                z_want, seen = kernels.depth_along(det.depth, ui[lo:hi], vi[lo:hi], scale)
+                assert seen and status == 0 and kept == hi - lo
+                assert np.array_equal(uv_k, uv[lo:hi]) and np.array_equal(z_k, z_want)
+                assert np.array_equal(cam_k, rays[lo:hi] * z_want[:, None])
+                if on_face:
+                    assert np.array_equal(d_k, d_line[a:b]) and np.array_equal(pts_k, pts[a:b])
+                    assert np.array_equal(ok_k, ok[a:b]) and np.array_equal(n_k, normals[a:b])
+                    assert deepest == robust_max(d_line[a:b])
+                else:
+                    assert d_k.size == 0 and deepest == 0.0
+                # No depth along the line: on the face the surface's depth along the rays, off it a refusal.
+                got = kernels.line_output(t, s, rows, pinhole, rays_in, *cam, no_depth, scale, on_face,
+                                          *(face if on_face else _NO_FACE), *args)
+                if on_face:
+                    assert got[0] == 0 and got[1] == b - a
+                    want = surface.intersect(rays[a:b])[:, 2]
+                    assert np.array_equal(got[3], want) and np.array_equal(got[4], rays[a:b] * want[:, None])
+                else:
+                    assert got[0] == 2 and got[1] == t.size
+    # A line off the face (every pixel clamped to the box's edge, outside the outline) is refused.
+    far = kernels.line_output(t, s + 5 * h, False, True, np.zeros((0, 3)), *cam, det.depth, scale, True, *face,
+                              *args)
+    assert far[0] == 1 and far[1] == 0
+
+
+def test_support_depths_and_robust_deepest() -> None:
+    """The support's median and its robust deepest value as numpy's median and ``robust_max`` give them;
+    fewer values than the window give their median, none 0."""
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 4, 5, 6, 40, 301):
+        v = rng.uniform(0.001, 0.02, n)
+        inl = rng.random(n) < 0.7
+        inl[0] = True
+        median, deepest = kernels.support_depths(v, inl, 5, 95.0)
+        sel = v[inl]
+        assert median == float(np.median(sel))
+        want = float(kernels.robust_max(sel, 5, 95.0)) if sel.size >= 5 else float(np.median(sel))
+        assert deepest == want == kernels.robust_deepest(sel, 5, 95.0)
+    assert kernels.robust_deepest(np.zeros(0), 5, 95.0) == 0.0
