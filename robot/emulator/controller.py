@@ -156,6 +156,8 @@ class Watchdog:
     register: str
     min_frequency_hz: float
     set_t: float
+    #: Controller time the watchdog was last held off by unread input bytes (``_check_watchdog``), or None.
+    deferred_since_t: float | None = None
 
 
 class Controller:
@@ -312,23 +314,26 @@ class Controller:
             self._begin_stop(PROGRAM_STOP_DECEL, motion_reason)
         self.event("program_stopped", reason=reason)
 
-    def _inputs_pending(self) -> bool:
-        """Whether an input session has received bytes its thread has not read yet. On a busy machine
-        this emulator's session thread can run late; a write that has arrived is not a missing kick."""
+    def _inputs_pending(self) -> list[str]:
+        """The peers ("host:port") of the input sessions that have received bytes their threads have not
+        read yet. On a busy machine this emulator's session thread can run late; a write that has arrived
+        is not a missing kick."""
         sockets = list(self.input_sockets)
         if not sockets:
-            return False
+            return []
         try:
             readable, _, _ = select.select(sockets, [], [], 0)
         except (OSError, ValueError):   # a socket closed meanwhile
-            return False
+            return []
+        pending = []
         for sock in readable:
             try:
-                if sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT):
-                    return True       # data, not the end of the connection
+                if sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT):   # data, not the end of the connection
+                    host, port = sock.getpeername()[:2]
+                    pending.append(f"{host}:{port}")
             except (BlockingIOError, OSError):
                 pass
-        return False
+        return pending
 
     def _check_watchdog(self, now: float) -> None:
         """Stop the program when the watched input register went unwritten longer than 1 / f."""
@@ -337,10 +342,18 @@ class Controller:
             return
         last_t = max(self.input_t.get(wd.register, wd.set_t), wd.set_t)
         gap_s = now - last_t
-        if gap_s > 1.0 / wd.min_frequency_hz and not self._inputs_pending():
+        if gap_s <= 1.0 / wd.min_frequency_hz:
+            return
+        pending = self._inputs_pending()
+        if not pending:
             self.event("watchdog", register=wd.register, min_frequency_hz=wd.min_frequency_hz,
                        last_write_t=round(last_t, 5), gap_s=round(gap_s, 5))
             self._stop_program("watchdog", motion_reason="watchdog")
+        elif wd.deferred_since_t is None or wd.deferred_since_t < last_t:
+            # Recorded once per late write, so that a record without a watchdog event shows what held it.
+            wd.deferred_since_t = now
+            self.event("watchdog_deferred", register=wd.register, last_write_t=round(last_t, 5),
+                       gap_s=round(gap_s, 5), pending=pending)
 
     def stop_program(self, reason: str = "dashboard stop") -> None:
         with self.lock:

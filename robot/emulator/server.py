@@ -131,9 +131,10 @@ class EmulatorServer:
                 with self._clients_lock:
                     self._clients.add(sock)
             self.controller.event("connect", port=name, peer=f"{peer[0]}:{peer[1]}")
-            self._spawn(self._run_handler, handler, sock, name)
+            self._spawn(self._run_handler, handler, sock, name, f"{peer[0]}:{peer[1]}")
 
-    def _run_handler(self, handler: Callable[[socket.socket], None], sock: socket.socket, name: str) -> None:
+    def _run_handler(self, handler: Callable[[socket.socket], None], sock: socket.socket, name: str,
+                     peer: str) -> None:
         try:
             handler(sock)
         except (OSError, ValueError, struct.error) as exc:
@@ -142,7 +143,7 @@ class EmulatorServer:
             with self._clients_lock:
                 self._clients.discard(sock)
             sock.close()
-            self.controller.event("disconnect", port=name)
+            self.controller.event("disconnect", port=name, peer=peer)
 
     # ---- socket helpers -----------------------------------------------------------------------------------
     def _recv(self, sock: socket.socket, n: int) -> bytes:

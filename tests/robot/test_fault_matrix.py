@@ -202,14 +202,21 @@ def test_connection_dropped(arm, config_file, tmp_path, phase):
     arm.inject_drop_connections(at_fraction=fraction, refuse_s=2.0)
     proc = start_guide(config_file, tmp_path)
     out, err = proc.communicate(timeout=180)
+    # The controller stops the arm whenever the run ends: read its record once the bound after the drop
+    # has passed, not as soon as the run's process is gone (a process that dies at the drop is gone
+    # before the watchdog's period is over).
+    dropped_t = wait_for(lambda: next((e["t"] for e in arm.events() if e["event"] == "connections_dropped"), None),
+                         5, None, "the dropped link in the record")
+    wait_for(lambda: arm.state()["t"] > dropped_t + STOP_BOUND_S and not arm.state()["moving"], 5, None,
+             f"the arm at rest {STOP_BOUND_S:.2f} s after the dropped link (guide exit {proc.returncode}: "
+             f"{err[-500:]})")
     motion = the_cut(arm)
     lo, hi = phases(motion)[phase]
-    dropped_t = next(e["t"] for e in arm.events() if e["event"] == "connections_dropped")
     assert_stopped_by_watchdog(arm, motion, dropped_t)
     dropped_at, stopped_at = fraction_at(motion, dropped_t), where_stopped(motion)
     assert lo <= dropped_at <= stopped_at < hi, (phase, dropped_at, stopped_at, lo, hi)
+    assert proc.returncode == 1, (proc.returncode, err[-2000:])
     record = run_record(tmp_path)
-    assert proc.returncode == 1, err
     assert record["executed"] is True and record["outcome"] == "stopped" and not record["ok"]
     assert record["message"].startswith("motion stopped: connection lost at t="), record["message"]
     assert "reconnected: the arm is stopped at [" in record["message"], record["message"]
@@ -296,8 +303,8 @@ def test_safety_stop_mid_cut(arm, config_file, tmp_path, fault):
     # Braking at 10 m/s^2 from the cut speed: at rest within CUT_SPEED / 10 of the fault.
     assert end[0] - fired["t"] <= CUT_SPEED_MPS / FAULT_DECEL_MPS2 + TICK_SLACK_S
     assert lo < fraction_at(motion, fired["t"]) <= where_stopped(motion) < hi
+    assert proc.returncode == 1, (proc.returncode, err[-2000:])
     record = run_record(tmp_path)
-    assert proc.returncode == 1, err
     assert record["executed"] is True and record["outcome"] == "stopped" and not record["ok"]
     assert fault.replace("_", " ") in record["message"], record["message"]
 
