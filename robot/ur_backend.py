@@ -36,6 +36,15 @@ of 0.02 m/s, having gone on at most v * 0.25 s + v^2 / 8 m/s^2 along the checked
 5 mm at 0.02 m/s). After a lost link the move reconnects with a receive interface (for at most
 RECONNECT_TIMEOUT_S) and reports whether the arm is stopped.
 
+ur_rtde 1.6.5's client can end this process after a lost link: a command it sends on the dead link (the
+keep-alive's kick, sent before the client has noticed the loss) fails, the client reconnects inside that
+call while its own receive thread runs, and the process takes a segmentation fault (standard error:
+"RTDEControlInterface: Lost connection to robot... write: Broken pipe", "Robot is disconnected,
+reconnecting..."). Against the emulator dropping every link that is 2-3 % of the drops (2 of 85 beside a
+busy process). The controller's stop does not depend on this process (its kicks end with it); the run
+then leaves what a killed run leaves: no run record, nothing half-written. Running the client in a
+process of its own would keep the record; this backend does not.
+
 A path's start. ur_rtde 1.6.5's ``moveL(path, True)`` and ``movePath(path, True)`` (one C++ call, the
 interpreter released) send command 255, which ends the running control script and its watchdog; insert
 the path after ``# inject move path`` and upload the whole control script again; poll every 2 ms until the

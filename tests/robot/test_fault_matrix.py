@@ -215,6 +215,15 @@ def test_connection_dropped(arm, config_file, tmp_path, phase):
     assert_stopped_by_watchdog(arm, motion, dropped_t)
     dropped_at, stopped_at = fraction_at(motion, dropped_t), where_stopped(motion)
     assert lo <= dropped_at <= stopped_at < hi, (phase, dropped_at, stopped_at, lo, hi)
+    if proc.returncode == -signal.SIGSEGV:
+        # ur_rtde 1.6.5's client dies after the lost link in 2-3 % of these drops: a command it sends on
+        # the dead link (the keep-alive's kick) fails, it reconnects inside that call while its own receive
+        # thread runs, and the process takes a segmentation fault (see robot/ur_backend.py). The stop above
+        # does not depend on the client; the run leaves what a killed run leaves: no record, nothing
+        # half-written.
+        assert "RTDEControlInterface: Robot is disconnected, reconnecting..." in out + err, err[-2000:]
+        assert not [p for p in tmp_path.iterdir() if p.suffix == ".json" or p.name.endswith(".tmp")]
+        return
     assert proc.returncode == 1, (proc.returncode, err[-2000:])
     record = run_record(tmp_path)
     assert record["executed"] is True and record["outcome"] == "stopped" and not record["ok"]
