@@ -40,8 +40,8 @@ ur_rtde 1.6.5's client can end this process after a lost link: a command it send
 keep-alive's kick, sent before the client has noticed the loss) fails, the client reconnects inside that
 call while its own receive thread runs, and the process takes a segmentation fault (standard error:
 "RTDEControlInterface: Lost connection to robot... write: Broken pipe", "Robot is disconnected,
-reconnecting..."). Against the emulator dropping every link that is 2-3 % of the drops (2 of 85 beside a
-busy process). The controller's stop does not depend on this process (its kicks end with it); the run
+reconnecting..."). Against the emulator dropping every link that is about 2 % of the drops (2 of 109 beside
+a busy process). The controller's stop does not depend on this process (its kicks end with it); the run
 then leaves what a killed run leaves: no run record, nothing half-written. Running the client in a
 process of its own would keep the record; this backend does not.
 

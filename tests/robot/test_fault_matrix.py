@@ -216,7 +216,7 @@ def test_connection_dropped(arm, config_file, tmp_path, phase):
     dropped_at, stopped_at = fraction_at(motion, dropped_t), where_stopped(motion)
     assert lo <= dropped_at <= stopped_at < hi, (phase, dropped_at, stopped_at, lo, hi)
     if proc.returncode == -signal.SIGSEGV:
-        # ur_rtde 1.6.5's client dies after the lost link in 2-3 % of these drops: a command it sends on
+        # ur_rtde 1.6.5's client dies after the lost link in about 2 % of these drops: a command it sends on
         # the dead link (the keep-alive's kick) fails, it reconnects inside that call while its own receive
         # thread runs, and the process takes a segmentation fault (see robot/ur_backend.py). The stop above
         # does not depend on the client; the run leaves what a killed run leaves: no record, nothing
