@@ -1724,7 +1724,7 @@ def line_output(t, s, rows, pinhole, rays_in, ppx, ppy, fx, fy, x0, y0, w, h, de
     their rays (pinhole: (u - ppx) / fx, (v - ppy) / fy, 1; otherwise the (N, 3) ``rays_in``), with
     ``on_face`` the line on the top face (``line_on_face`` with the (h, w) float32 map ``defo`` and the
     surface R, origin, coef, steps, poly, inward, grow; kept: its longest run of ok points, [a, b)) and its
-    robust deepest value (``robust_max`` over ``window``, the median when fewer, 0 for none), then the
+    robust deepest value (``robust_deepest`` over ``window``), then the
     (h, w) raw ``depth`` (``scale`` m per unit) along the kept pixels (``depth_along``; without any, with
     ``on_face`` the surface's depth along the rays) and the camera-frame points. The rays are
     ``camera_model.normalised_from_pixels``'s arithmetic for a pinhole camera.

@@ -164,6 +164,11 @@ def run_record(runs_dir: Path) -> dict:
     return json.loads(files[0].read_text())
 
 
+def assert_no_record(runs_dir: Path) -> None:
+    """What a run that did not end by itself leaves: no run record, and no half-written one."""
+    assert not [p for p in runs_dir.iterdir() if p.suffix == ".json" or p.name.endswith(".tmp")]
+
+
 def assert_stopped_by_watchdog(emulator, motion: dict, last_possible_kick_t: float) -> None:
     """The controller's watchdog stopped the arm within STOP_BOUND_S of the last kick.
 
@@ -207,7 +212,7 @@ def test_connection_dropped(arm, config_file, tmp_path, phase):
     # before the watchdog's period is over).
     dropped_t = wait_for(lambda: next((e["t"] for e in arm.events() if e["event"] == "connections_dropped"), None),
                          5, None, "the dropped link in the record")
-    wait_for(lambda: arm.state()["t"] > dropped_t + STOP_BOUND_S and not arm.state()["moving"], 5, None,
+    wait_for(lambda: (state := arm.state())["t"] > dropped_t + STOP_BOUND_S and not state["moving"], 5, None,
              f"the arm at rest {STOP_BOUND_S:.2f} s after the dropped link (guide exit {proc.returncode}: "
              f"{err[-500:]})")
     motion = the_cut(arm)
@@ -222,7 +227,7 @@ def test_connection_dropped(arm, config_file, tmp_path, phase):
         # does not depend on the client; the run leaves what a killed run leaves: no record, nothing
         # half-written.
         assert "RTDEControlInterface: Robot is disconnected, reconnecting..." in out + err, err[-2000:]
-        assert not [p for p in tmp_path.iterdir() if p.suffix == ".json" or p.name.endswith(".tmp")]
+        assert_no_record(tmp_path)
         return
     assert proc.returncode == 1, (proc.returncode, err[-2000:])
     record = run_record(tmp_path)
@@ -257,7 +262,7 @@ def test_killed_mid_cut(arm, config_file, tmp_path):
     assert_stopped_by_watchdog(arm, motion, kill_t)
     assert lo < where_stopped(motion) < hi   # stopped inside the cut, not at its end
     # A killed run writes no record; no half-written one either.
-    assert not [p for p in tmp_path.iterdir() if p.suffix == ".json" or p.name.endswith(".tmp")]
+    assert_no_record(tmp_path)
 
 
 def test_killed_as_the_path_starts(arm, config_file, tmp_path):
@@ -291,7 +296,7 @@ def test_killed_as_the_path_starts(arm, config_file, tmp_path):
     assert program["t"] < motion["start_t"] <= kill_t
     assert_stopped_by_watchdog(arm, motion, kill_t)
     assert where_stopped(motion) < phases(motion)["approach"][1]   # stopped on the approach, near its start
-    assert not [p for p in tmp_path.iterdir() if p.suffix == ".json" or p.name.endswith(".tmp")]
+    assert_no_record(tmp_path)
 
 
 def where_stopped_now(motion: dict) -> float:
